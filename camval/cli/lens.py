@@ -1,0 +1,205 @@
+"""``camval lens ...``: list, inspect and convert lens prescriptions."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+from typing import Any
+
+from camval.cli._output import dumps_json, format_table
+
+__all__ = ["register"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the ``lens`` command group."""
+    lens = sub.add_parser("lens", help="lens prescriptions: list, info, convert")
+    lsub = lens.add_subparsers(dest="lens_command", metavar="SUBCOMMAND")
+    lsub.required = True
+
+    p = lsub.add_parser("list", help="list the shipped lenses")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(run=_list)
+
+    p = lsub.add_parser("info", help="paraxial summary of a lens")
+    p.add_argument(
+        "lens",
+        metavar="LENS",
+        help="shipped lens name (e.g. dgauss.50mm) or a .toml/.dat/.zmx file",
+    )
+    p.add_argument(
+        "--focus-mm",
+        type=float,
+        default=None,
+        help="object distance from the image plane, mm (default: infinity)",
+    )
+    p.add_argument(
+        "--f-number", type=float, default=None, help="f-number setting (default: wide open)"
+    )
+    p.add_argument(
+        "--wavelength-nm",
+        type=float,
+        default=None,
+        help="wavelength, nm (default: the lens's reference)",
+    )
+    p.add_argument(
+        "--dat-convention",
+        choices=["auto", "separation-after", "separation-before"],
+        default="auto",
+        help="thickness column of a pbrt .dat table",
+    )
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(run=_info)
+
+    p = lsub.add_parser("convert", help="convert a .dat or .zmx lens to camval's TOML format")
+    p.add_argument("input", metavar="IN")
+    p.add_argument("output", metavar="OUT")
+    p.add_argument(
+        "--dat-convention",
+        choices=["auto", "separation-after", "separation-before"],
+        default="auto",
+        help="thickness column of a pbrt .dat table",
+    )
+    p.add_argument(
+        "--abbe-from-catalog",
+        action="store_true",
+        help="give index-only glasses the Abbe number of the nearest catalog glass by n_d",
+    )
+    p.add_argument("--name", default=None, help="lens name written into the file")
+    p.set_defaults(run=_convert)
+
+
+def _list(args: argparse.Namespace) -> int:
+    from camval.optics import list_lenses, load_lens, paraxial_analysis
+
+    entries = []
+    for path in list_lenses():
+        p = load_lens(path)
+        d = paraxial_analysis(p)
+        entries.append(
+            {
+                "name": p.name,
+                "title": p.title,
+                "path": str(path),
+                "efl_mm": d.efl_mm,
+                "f_number": d.f_number,
+                "source": p.source.get("citation", ""),
+            }
+        )
+    if args.json:
+        print(dumps_json(entries))
+    else:
+        width = max(len(e["name"]) for e in entries)
+        for e in entries:
+            print(
+                f"{e['name']:<{width}}  EFL {e['efl_mm']:9.3f} mm  f/{e['f_number']:<6.3g} {e['title']}"
+            )
+    return 0
+
+
+def info_dict(d: Any) -> dict[str, Any]:
+    """Return the ``lens info --json`` document of a ParaxialData."""
+    return {
+        "name": d.name,
+        "wavelength_nm": d.wavelength_nm,
+        "efl_mm": d.efl_mm,
+        "bfl_mm": d.bfl_mm,
+        "ffl_mm": d.ffl_mm,
+        "f_number": d.f_number,
+        "f_number_wide_open": d.f_number_wide_open,
+        "axial_clear_f_number": d.axial_clear_f_number,
+        "working_f_number": d.working_f_number,
+        "entrance_pupil": {
+            "z_mm": d.entrance_pupil.z_mm,
+            "diameter_mm": d.entrance_pupil.diameter_mm,
+        },
+        "exit_pupil": {"z_mm": d.exit_pupil.z_mm, "diameter_mm": d.exit_pupil.diameter_mm},
+        "pupil_magnification": d.pupil_magnification,
+        "principal_planes": {"front_mm": d.front_principal_mm, "rear_mm": d.rear_principal_mm},
+        "nodal_points": {"front_mm": d.front_nodal_mm, "rear_mm": d.rear_nodal_mm},
+        "stop_diameter_mm": 2 * d.stop_semi_diameter_mm,
+        "focus_mm": d.focus_mm,
+        "film_distance_mm": d.film_distance_mm,
+        "total_track_mm": d.total_track_mm,
+        "lens_length_mm": d.lens_length_mm,
+        "magnification": d.magnification,
+        "f_eq_mm": d.f_eq_mm,
+        "lagrange_invariant": d.lagrange_invariant,
+    }
+
+
+def _info(args: argparse.Namespace) -> int:
+    from camval.optics import load_lens, paraxial_analysis
+
+    p = load_lens(args.lens, dat_convention=args.dat_convention)
+    d = paraxial_analysis(
+        p, wavelength_nm=args.wavelength_nm, focus_mm=args.focus_mm, f_number=args.f_number
+    )
+    doc = info_dict(d)
+    if args.json:
+        print(dumps_json(doc))
+        return 0
+    focus = "infinity" if math.isinf(d.focus_mm) else f"{d.focus_mm:.6g} mm"
+    rows = [
+        ("lens", f"{p.name}  {p.title}"),
+        ("wavelength", f"{d.wavelength_nm:g} nm"),
+        ("focus (from image plane)", focus),
+        ("EFL", f"{d.efl_mm:.6f} mm"),
+        ("BFL", f"{d.bfl_mm:.6f} mm"),
+        ("FFL", f"{d.ffl_mm:.6f} mm"),
+        (
+            "principal planes",
+            f"front {d.front_principal_mm:.4f} mm (from first vertex), rear {d.rear_principal_mm:.4f} mm (from last vertex)",
+        ),
+        (
+            "entrance pupil",
+            f"z {d.entrance_pupil.z_mm:.4f} mm from first vertex, diameter {d.entrance_pupil.diameter_mm:.4f} mm",
+        ),
+        (
+            "exit pupil",
+            f"z {d.exit_pupil.z_mm:.4f} mm from last vertex, diameter {d.exit_pupil.diameter_mm:.4f} mm",
+        ),
+        ("pupil magnification", f"{d.pupil_magnification:.5f}"),
+        ("f-number (infinity)", f"{d.f_number:.4f} (wide open {d.f_number_wide_open:.4f})"),
+        (
+            "f-number, all apertures",
+            f"{d.axial_clear_f_number:.4f} (limited by surface {d.limiting_surface})",
+        ),
+        ("working f-number", f"{d.working_f_number:.4f}"),
+        ("magnification", f"{d.magnification:.6f}"),
+        ("f_eq (pinhole-equivalent)", f"{d.f_eq_mm:.6f} mm"),
+        ("film distance", f"{d.film_distance_mm:.4f} mm from last vertex"),
+        ("total track", f"{d.total_track_mm:.4f} mm"),
+    ]
+    print(format_table(rows))
+    return 0
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from camval.errors import LensFileError
+    from camval.optics import read_lens, write_lens_toml
+    from camval.optics.pbrt import read_pbrt_dat
+
+    src = Path(args.input)
+    if src.suffix.lower() == ".dat":
+        p = read_pbrt_dat(
+            src,
+            convention=args.dat_convention,
+            abbe="nearest" if args.abbe_from_catalog else "none",
+            name=args.name,
+        )
+    else:
+        p = read_lens(src)
+        if args.name:
+            from dataclasses import replace
+
+            p = replace(p, name=args.name)
+    out = Path(args.output)
+    if out.suffix.lower() != ".toml":
+        raise LensFileError(out, "the output must be a .toml file")
+    if not out.parent.is_dir():
+        raise LensFileError(out, f"the folder {out.parent} does not exist")
+    write_lens_toml(p, out)
+    print(f"Wrote {out}")
+    return 0

@@ -1,0 +1,417 @@
+"""First-order (paraxial) optics of a prescription by y-nu ray tracing.
+
+Everything camval compares calibrations with starts here: focal lengths, cardinal
+points, pupils, f-numbers, focusing and the pinhole-equivalent focal length
+``f_eq`` of DESIGN.md.
+
+Frame: the lens frame, z along the optical axis toward the image, z = 0 at the
+first vertex, lengths in mm. Object and image space are air (the prescription
+checks the image side; object space is air by definition).
+
+The trace, per surface k with curvature ``c_k`` and indices ``n_k`` before and
+``n_k'`` after::
+
+    refraction:  n_k' u_k' = n_k u_k - y_k c_k (n_k' - n_k)
+    transfer:    y_{k+1}   = y_k + t_k u_k'
+
+Two base rays span every paraxial ray: ``a`` (y = 1, u = 0 at the first vertex)
+and ``b`` (y = 0, u = 1). Every quantity below is a ratio of their heights and
+slopes, which is exact in first-order optics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from camval.errors import FocusError
+from camval.optics.prescription import Prescription
+
+__all__ = [
+    "ParaxialData",
+    "ParaxialRays",
+    "Pupil",
+    "paraxial_analysis",
+    "trace_paraxial",
+]
+
+
+@dataclass(frozen=True)
+class ParaxialRays:
+    """Heights and slopes of paraxial rays at every surface.
+
+    Attributes
+    ----------
+    y_mm : ndarray of shape (N, R)
+        Height of each of R rays at each of N surface vertices, mm.
+    u_after : ndarray of shape (N, R)
+        Slope (angle, rad) of each ray after each surface.
+    n_after : ndarray of shape (N,)
+        Index after each surface.
+    u_before_first : ndarray of shape (R,)
+        Object-space slope of each ray.
+    """
+
+    y_mm: np.ndarray
+    u_after: np.ndarray
+    n_after: np.ndarray
+    u_before_first: np.ndarray
+
+
+def trace_paraxial(
+    prescription: Prescription,
+    y0_mm: np.ndarray,
+    u0: np.ndarray,
+    *,
+    wavelength_nm: float | None = None,
+    dtype: np.dtype | type = np.float64,
+) -> ParaxialRays:
+    """Trace paraxial rays from object space through every surface.
+
+    Parameters
+    ----------
+    prescription : Prescription
+    y0_mm : ndarray of shape (R,)
+        Ray heights at the first vertex plane, mm.
+    u0 : ndarray of shape (R,)
+        Ray slopes in object space (air), rad.
+    wavelength_nm : float, optional
+        Default: the prescription's reference wavelength.
+    dtype : numpy dtype
+        float64 (reference) or float32.
+
+    Returns
+    -------
+    ParaxialRays
+    """
+    lam = prescription.reference_wavelength_nm if wavelength_nm is None else wavelength_nm
+    n = prescription.indices(lam).astype(dtype)
+    c = np.array([s.curvature_per_mm for s in prescription.surfaces], dtype=dtype)
+    t = np.array([s.thickness_mm for s in prescription.surfaces], dtype=dtype)
+    y = np.asarray(y0_mm, dtype=dtype).copy()
+    nu = n[0] * np.asarray(u0, dtype=dtype)
+    ys, us = [], []
+    count = len(prescription.surfaces)
+    for k in range(count):
+        # Refract at surface `k`, then transfer to the next vertex
+        nu = nu - y * c[k] * (n[k + 1] - n[k])
+        ys.append(y.copy())
+        us.append(nu / n[k + 1])
+        if k < count - 1:
+            y = y + t[k] * nu / n[k + 1]
+    return ParaxialRays(
+        y_mm=np.stack(ys),
+        u_after=np.stack(us),
+        n_after=n[1:],
+        u_before_first=np.asarray(u0, dtype=dtype),
+    )
+
+
+@dataclass(frozen=True)
+class Pupil:
+    """A pupil: axial position and diameter.
+
+    Attributes
+    ----------
+    z_mm : float
+        Position along the axis, mm: the entrance pupil from the first vertex, the
+        exit pupil from the last vertex, positive toward the image.
+    diameter_mm : float
+        Paraxial diameter at the current stop setting, mm.
+    """
+
+    z_mm: float
+    diameter_mm: float
+
+
+@dataclass(frozen=True)
+class ParaxialData:
+    """First-order properties of a lens at one wavelength, focus and stop setting.
+
+    Lengths in mm along the lens frame's axis. "From the first vertex" and "from
+    the last vertex" are signed, positive toward the image.
+
+    Attributes
+    ----------
+    name : str
+        Lens name.
+    wavelength_nm : float
+        Wavelength of the trace.
+    efl_mm : float
+        Effective focal length.
+    bfl_mm : float
+        Back focal length: last vertex to the rear focal point.
+    ffl_mm : float
+        Front focal length: front focal point to the first vertex (positive when
+        the front focal point lies in front of the lens, the mirror of BFL).
+    front_principal_mm, rear_principal_mm : float
+        Front principal plane from the first vertex; rear from the last vertex.
+    front_nodal_mm, rear_nodal_mm : float
+        Nodal points, same references (they equal the principal points in air).
+    entrance_pupil, exit_pupil : Pupil
+        Images of the stop in object and image space.
+    pupil_magnification : float
+        ``m_p = D_exit / D_entrance``.
+    f_number : float
+        ``EFL / D_entrance`` at the current stop setting (object at infinity).
+    f_number_wide_open : float
+        The same with the stop at its full diameter.
+    axial_clear_f_number : float
+        f-number with the axial beam limited by every clear aperture, not only the
+        stop (equal to ``f_number`` unless another surface clips the axial beam).
+    limiting_surface : int
+        1-based surface that limits the axial beam (the stop unless clipped).
+    stop_semi_diameter_mm : float
+        Stop radius at the current setting.
+    working_f_number : float
+        ``1 / (2 |u'|)`` of the marginal ray from the focused axial object point.
+    focus_mm : float
+        Object distance from the image plane (``inf`` for infinity).
+    film_distance_mm : float
+        Last vertex to the image plane at this focus.
+    total_track_mm : float
+        First vertex to the image plane.
+    lens_length_mm : float
+        First to last vertex.
+    magnification : float
+        Lateral magnification at the focus (negative: inverted; 0 at infinity).
+    f_eq_mm : float
+        Pinhole-equivalent focal length at the focus: image height per unit tangent
+        of the field angle seen from the entrance pupil; ``EFL (1 + |m| / m_p)``.
+    lagrange_invariant : float
+        ``n (u_m y_c - u_c y_m)`` of the marginal and unit-slope chief ray, mm·rad.
+    """
+
+    name: str
+    wavelength_nm: float
+    efl_mm: float
+    bfl_mm: float
+    ffl_mm: float
+    front_principal_mm: float
+    rear_principal_mm: float
+    front_nodal_mm: float
+    rear_nodal_mm: float
+    entrance_pupil: Pupil
+    exit_pupil: Pupil
+    pupil_magnification: float
+    f_number: float
+    f_number_wide_open: float
+    axial_clear_f_number: float
+    limiting_surface: int
+    stop_semi_diameter_mm: float
+    working_f_number: float
+    focus_mm: float
+    film_distance_mm: float
+    total_track_mm: float
+    lens_length_mm: float
+    magnification: float
+    f_eq_mm: float
+    lagrange_invariant: float
+
+    # -- positions in the lens frame (z from the first vertex) --------------------
+    @property
+    def image_plane_z_mm(self) -> float:
+        """Image (sensor) plane, from the first vertex."""
+        return self.total_track_mm
+
+    @property
+    def entrance_pupil_z_mm(self) -> float:
+        """Entrance pupil from the first vertex."""
+        return self.entrance_pupil.z_mm
+
+    @property
+    def exit_pupil_z_mm(self) -> float:
+        """Exit pupil from the first vertex."""
+        return self.lens_length_mm + self.exit_pupil.z_mm
+
+    @property
+    def front_principal_z_mm(self) -> float:
+        """Front principal plane H from the first vertex."""
+        return self.front_principal_mm
+
+    @property
+    def rear_principal_z_mm(self) -> float:
+        """Rear principal plane H' from the first vertex."""
+        return self.lens_length_mm + self.rear_principal_mm
+
+    @property
+    def object_z_mm(self) -> float:
+        """Focused object plane from the first vertex (``-inf`` at infinity)."""
+        return self.total_track_mm - self.focus_mm
+
+
+def paraxial_analysis(
+    prescription: Prescription,
+    *,
+    wavelength_nm: float | None = None,
+    focus_mm: float | None = None,
+    f_number: float | None = None,
+    dtype: np.dtype | type = np.float64,
+) -> ParaxialData:
+    """Compute the first-order properties of a lens.
+
+    Parameters
+    ----------
+    prescription : Prescription
+    wavelength_nm : float, optional
+        Default: the prescription's reference wavelength.
+    focus_mm : float, optional
+        Object distance measured from the image plane, as a focus scale reads; the
+        whole lens moves to focus (unit focusing). ``inf`` (default: the lens
+        file's default, else infinity) focuses at infinity.
+    f_number : float, optional
+        f-number setting at infinity; narrows the stop. Default: the lens file's
+        default, else wide open.
+    dtype : numpy dtype
+        Arithmetic precision, float64 (reference) or float32.
+
+    Returns
+    -------
+    ParaxialData
+
+    Raises
+    ------
+    FocusError
+        A focus closer than the lens can reach, an f-number faster than wide open,
+        or a lens without positive power.
+    """
+    p = prescription
+    lam = p.reference_wavelength_nm if wavelength_nm is None else float(wavelength_nm)
+    focus = p.focus_mm if focus_mm is None else float(focus_mm)
+    setting = p.f_number if f_number is None else f_number
+    if not lam > 0:
+        raise FocusError(f"wavelength must be > 0 nm, got {lam}")
+    if not focus > 0:
+        raise FocusError(f"focus distance must be > 0 mm (or inf), got {focus}")
+
+    rays = trace_paraxial(
+        p, np.array([1.0, 0.0]), np.array([0.0, 1.0]), wavelength_nm=lam, dtype=dtype
+    )
+    f64 = np.float64
+    ya, yb = rays.y_mm[:, 0].astype(f64), rays.y_mm[:, 1].astype(f64)
+    ua, ub = rays.u_after[:, 0].astype(f64), rays.u_after[:, 1].astype(f64)
+    last = len(p.surfaces) - 1
+    s = p.stop_index
+    if ua[last] >= 0:
+        raise FocusError(
+            f"{p.name}: the lens has no positive power at {lam:g} nm "
+            f"(exit slope {ua[last]:.3g} for a unit-height parallel ray); it forms no real image"
+        )
+    efl = -1.0 / ua[last]
+    bfl = -ya[last] / ua[last]
+    length = p.lens_length_mm
+
+    # Front focal point from the lens turned around
+    rev = trace_paraxial(
+        p.reversed(), np.array([1.0]), np.array([0.0]), wavelength_nm=lam, dtype=dtype
+    )
+    ffl = float(-rev.y_mm[-1, 0] / rev.u_after[-1, 0])
+    z_front_focal = -ffl
+    z_front_principal = z_front_focal + efl
+    z_rear_focal = length + bfl
+    z_rear_principal = z_rear_focal - efl
+
+    # Entrance pupil: the chief ray `b - (yb_s / ya_s) a` crosses the axis at the stop
+    if ya[s] == 0:
+        raise FocusError(f"{p.name}: the stop is imaged to infinity in object space")
+    k_chief = yb[s] / ya[s]
+    z_ep = k_chief
+    stop_max = p.surfaces[s].semi_diameter_mm
+    epd_wide = 2.0 * stop_max / abs(ya[s])
+    n_wide = efl / epd_wide
+    if setting is None:
+        stop_semi = stop_max
+    else:
+        if not setting > 0:
+            raise FocusError(f"f-number must be > 0, got {setting}")
+        if setting < n_wide * (1 - 1e-12):
+            raise FocusError(
+                f"{p.name}: f/{setting:g} is faster than the lens's wide-open "
+                f"f/{n_wide:.4g} (stop diameter {2 * stop_max:g} mm); choose f/{n_wide:.3g} or slower"
+            )
+        stop_semi = min(stop_max, efl / setting / 2.0 * abs(ya[s]))
+    epd = 2.0 * stop_semi / abs(ya[s])
+    n_inf = efl / epd
+
+    # Chief ray (object-space slope 1 through the entrance pupil centre)
+    yc = yb - k_chief * ya
+    uc = ub - k_chief * ua
+    if uc[last] == 0:
+        z_xp, xpd = math.inf, math.inf
+    else:
+        z_xp = -yc[last] / uc[last]
+        h_marg = epd / 2.0
+        xpd = 2.0 * abs(h_marg * (ya[last] + ua[last] * z_xp))
+    m_p = xpd / epd
+
+    # Focus by moving the whole lens: conjugates a + b = D - HH', a b = f (a + b)
+    hh = z_rear_principal - z_front_principal
+    if math.isinf(focus):
+        a_dist, b_dist, m = math.inf, efl, 0.0
+    else:
+        span = focus - hh
+        if span < 4.0 * efl:
+            raise FocusError(
+                f"{p.name}: focus {focus:g} mm is closer than the lens can focus; the "
+                f"nearest object-to-image distance is {4 * efl + hh:.4g} mm (1:1)"
+            )
+        b_dist = 0.5 * (span - math.sqrt(span * span - 4.0 * efl * span))
+        a_dist = span - b_dist
+        m = -b_dist / a_dist
+    z_image = z_rear_principal + b_dist
+    film = z_image - length
+
+    # Marginal ray from the axial object point through the stop rim
+    if math.isinf(focus):
+        ym, um = ya * (epd / 2.0), ua * (epd / 2.0)
+        u_obj_m = 0.0
+    else:
+        z_obj = z_front_principal - a_dist
+        # ray y(z) = u (z - z_obj) in object space: y0 = -u z_obj, u0 = u
+        ym_unit, um_unit = -z_obj * ya + yb, -z_obj * ua + ub
+        u_obj_m = stop_semi / abs(ym_unit[s])
+        ym, um = ym_unit * u_obj_m, um_unit * u_obj_m
+    working = 1.0 / (2.0 * abs(um[last])) if um[last] != 0 else math.inf
+
+    # Axial beam against every clear aperture: a ratio above 1 clips it
+    ratios = np.array([abs(ym[k]) / q.semi_diameter_mm for k, q in enumerate(p.surfaces)])
+    ratios[s] = 0.0
+    limiting = int(np.argmax(ratios))
+    clip = max(1.0, float(ratios[limiting]))
+    axial_clear = n_inf * clip
+    limiting_surface = (limiting if clip > 1.0 else s) + 1
+
+    # Pinhole-equivalent focal length: chief-ray image height per unit object slope
+    # (a ray rising toward the lens comes from below the axis and images above it)
+    f_eq = float(yc[last] + uc[last] * film)
+    lagrange = float((um[0] * yc[0] - uc[0] * ym[0]) * rays.n_after[0])
+
+    return ParaxialData(
+        name=p.name,
+        wavelength_nm=lam,
+        efl_mm=float(efl),
+        bfl_mm=float(bfl),
+        ffl_mm=ffl,
+        front_principal_mm=float(z_front_principal),
+        rear_principal_mm=float(z_rear_principal - length),
+        front_nodal_mm=float(z_front_principal),
+        rear_nodal_mm=float(z_rear_principal - length),
+        entrance_pupil=Pupil(float(z_ep), float(epd)),
+        exit_pupil=Pupil(float(z_xp), float(xpd)),
+        pupil_magnification=float(m_p),
+        f_number=float(n_inf),
+        f_number_wide_open=float(n_wide),
+        axial_clear_f_number=float(axial_clear),
+        limiting_surface=limiting_surface,
+        stop_semi_diameter_mm=float(stop_semi),
+        working_f_number=float(working),
+        focus_mm=focus,
+        film_distance_mm=float(film),
+        total_track_mm=float(z_image),
+        lens_length_mm=float(length),
+        magnification=float(m),
+        f_eq_mm=f_eq,
+        lagrange_invariant=lagrange,
+    )

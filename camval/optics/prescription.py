@@ -1,0 +1,326 @@
+"""The lens prescription: validated surfaces, materials and the aperture stop.
+
+A :class:`Prescription` is plain, immutable data in millimetres, surfaces ordered
+from the object (scene) side to the image side. It is built by the readers in
+:mod:`camval.optics.lensfile`, :mod:`camval.optics.pbrt` and
+:mod:`camval.optics.zemax`, and checked once, here, for what makes a lens
+unphysical. Sign convention: a radius is positive when the centre of curvature lies
+on the image side of the vertex; ``inf`` is a flat surface.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from camval.errors import PrescriptionError
+from camval.optics.glass import AIR, Material
+
+__all__ = ["Prescription", "SensorSpec", "Surface", "sag_mm"]
+
+
+def sag_mm(radius_mm: float, r_mm: np.ndarray | float) -> np.ndarray:
+    """Sag of a spherical surface at radial height ``r_mm``.
+
+    Uses the form ``c r² / (1 + sqrt(1 - c² r²))`` with ``c = 1 / radius``, which is
+    exact for flat surfaces (``c = 0``) and free of cancellation for large radii.
+
+    Parameters
+    ----------
+    radius_mm : float
+        Signed radius of curvature in mm (``inf`` for flat).
+    r_mm : float or ndarray of shape (...)
+        Radial height in mm, ``|r| < |radius|``.
+
+    Returns
+    -------
+    ndarray of shape (...)
+        Axial displacement of the surface from its vertex plane, in mm
+        (positive toward the image).
+    """
+    c = 0.0 if math.isinf(radius_mm) else 1.0 / radius_mm
+    r2 = np.asarray(r_mm, dtype=float) ** 2
+    return c * r2 / (1.0 + np.sqrt(np.maximum(1.0 - c * c * r2, 0.0)))
+
+
+@dataclass(frozen=True)
+class Surface:
+    """One refracting surface or the aperture stop.
+
+    Attributes
+    ----------
+    radius_mm : float
+        Signed radius of curvature, mm; ``inf`` is flat.
+    thickness_mm : float
+        Axial distance to the next surface's vertex, mm. Ignored on the last
+        surface: the image plane is placed by focusing.
+    material : Material
+        Medium after this surface (toward the image).
+    semi_diameter_mm : float
+        Clear aperture radius, mm. On the stop, the wide-open stop radius.
+    is_stop : bool
+        True for the aperture stop.
+    line : int or None
+        Line in the source file where the surface is defined (for messages).
+    """
+
+    radius_mm: float
+    thickness_mm: float
+    material: Material
+    semi_diameter_mm: float
+    is_stop: bool = False
+    line: int | None = None
+
+    @property
+    def curvature_per_mm(self) -> float:
+        """Curvature ``1 / radius`` in 1/mm (0 for a flat surface)."""
+        return 0.0 if math.isinf(self.radius_mm) else 1.0 / self.radius_mm
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Sensor size, as a lens file's default (the full sensor model comes later).
+
+    Attributes
+    ----------
+    width_mm, height_mm : float
+        Active area, mm.
+    """
+
+    width_mm: float
+    height_mm: float
+
+    @property
+    def diagonal_mm(self) -> float:
+        """Diagonal of the active area, mm."""
+        return math.hypot(self.width_mm, self.height_mm)
+
+
+@dataclass(frozen=True)
+class Prescription:
+    """A validated lens prescription.
+
+    Construction validates the lens and raises :class:`PrescriptionError` naming
+    the file and surface when it is not physical.
+
+    Attributes
+    ----------
+    name : str
+        Short identifier (the file stem for shipped lenses).
+    surfaces : tuple of Surface
+        From the object side to the image side; exactly one has ``is_stop``.
+    reference_wavelength_nm : float
+        Wavelength at which the design's values are quoted (d line by default).
+    title : str
+        Human-readable description.
+    source : dict
+        Provenance: ``citation``, ``via``, ``licence``, ``notes`` (all optional).
+    f_number : float or None
+        Default f-number setting (None: wide open).
+    focus_mm : float
+        Default focus distance, object to image plane, mm (``inf`` default).
+    sensor : SensorSpec or None
+        Default sensor.
+    path : Path or None
+        File the prescription was read from.
+    source_format : str
+        ``"camval-toml"``, ``"pbrt-dat"`` or ``"zemax-zmx"``.
+    """
+
+    name: str
+    surfaces: tuple[Surface, ...]
+    reference_wavelength_nm: float = 587.5618
+    title: str = ""
+    source: dict[str, str] = field(default_factory=dict)
+    f_number: float | None = None
+    focus_mm: float = math.inf
+    sensor: SensorSpec | None = None
+    path: Path | None = None
+    source_format: str = "camval-toml"
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # -- derived views -------------------------------------------------------
+    @property
+    def stop_index(self) -> int:
+        """0-based index of the aperture stop surface."""
+        return next(i for i, s in enumerate(self.surfaces) if s.is_stop)
+
+    @property
+    def lens_length_mm(self) -> float:
+        """Axial distance from the first to the last vertex, mm."""
+        return float(sum(s.thickness_mm for s in self.surfaces[:-1]))
+
+    @property
+    def vertex_z_mm(self) -> np.ndarray:
+        """Vertex positions along the axis, first vertex at 0, shape (N,), mm."""
+        t = [s.thickness_mm for s in self.surfaces[:-1]]
+        return np.concatenate([[0.0], np.cumsum(t)])
+
+    def media(self) -> tuple[Material, ...]:
+        """Media in order: object space, then the medium after each surface (N + 1)."""
+        return (AIR, *(s.material for s in self.surfaces))
+
+    def indices(self, wavelength_nm: float) -> np.ndarray:
+        """Refractive index of each medium at ``wavelength_nm``, shape (N + 1,)."""
+        return np.array([float(m.index(wavelength_nm)) for m in self.media()])
+
+    @property
+    def n_glass_air_surfaces(self) -> int:
+        """Number of glass-air interfaces (``k`` of the τ = 0.95^k transmittance rule)."""
+        media = self.media()
+        return sum(1 for a, b in itertools.pairwise(media) if a.is_air != b.is_air)
+
+    def where(self, index: int) -> str:
+        """Location prefix ``"file:line: surface k"`` for messages about a surface."""
+        s = self.surfaces[index]
+        loc = "" if self.path is None else f"{self.path}"
+        if self.path is not None and s.line is not None:
+            loc += f":{s.line}"
+        return f"{loc}: surface {index + 1}" if loc else f"surface {index + 1}"
+
+    # -- transformations -----------------------------------------------------
+    def scaled(self, factor: float) -> Prescription:
+        """Return the same design scaled by ``factor`` (radii, thicknesses, apertures)."""
+        if not factor > 0:
+            raise PrescriptionError(self.path, f"scale factor must be > 0, got {factor}")
+        surfaces = tuple(
+            replace(
+                s,
+                radius_mm=s.radius_mm * factor,
+                thickness_mm=s.thickness_mm * factor,
+                semi_diameter_mm=s.semi_diameter_mm * factor,
+            )
+            for s in self.surfaces
+        )
+        sensor = None
+        if self.sensor is not None:
+            sensor = SensorSpec(self.sensor.width_mm * factor, self.sensor.height_mm * factor)
+        return replace(
+            self,
+            name=f"{self.name}x{factor:g}",
+            surfaces=surfaces,
+            focus_mm=self.focus_mm * factor,
+            sensor=sensor,
+        )
+
+    def reversed(self) -> Prescription:
+        """Return the lens turned around: image side first, radii signs flipped."""
+        n = len(self.surfaces)
+        media = self.media()
+        surfaces = []
+        for j in range(n):
+            s = self.surfaces[n - 1 - j]
+            thickness = self.surfaces[n - 2 - j].thickness_mm if j < n - 1 else 0.0
+            surfaces.append(
+                replace(
+                    s,
+                    radius_mm=-s.radius_mm,
+                    thickness_mm=thickness,
+                    material=media[n - 1 - j],
+                    line=None,
+                )
+            )
+        return replace(self, name=f"{self.name}-reversed", surfaces=tuple(surfaces))
+
+
+def _validate(p: Prescription) -> None:
+    """Raise PrescriptionError for the first unphysical property found."""
+    path = p.path
+    surfaces = p.surfaces
+    if len(surfaces) < 2:
+        raise PrescriptionError(path, "a lens needs at least two surfaces")
+    stops = [i for i, s in enumerate(surfaces) if s.is_stop]
+    if not stops:
+        raise PrescriptionError(path, "no aperture stop: mark exactly one surface with stop = true")
+    if len(stops) > 1:
+        listed = ", ".join(str(i + 1) for i in stops)
+        raise PrescriptionError(
+            path, f"surfaces {listed} are all marked as the stop; keep exactly one"
+        )
+    if not (p.reference_wavelength_nm > 0 and math.isfinite(p.reference_wavelength_nm)):
+        raise PrescriptionError(
+            path, f"reference wavelength must be > 0 nm, got {p.reference_wavelength_nm}"
+        )
+    for i, s in enumerate(surfaces):
+        where = p.where(i)
+        for label, value in (
+            ("radius", s.radius_mm),
+            ("thickness", s.thickness_mm),
+            ("semi_diameter", s.semi_diameter_mm),
+            ("n_d", s.material.n_d),
+        ):
+            if math.isnan(value) or (label != "radius" and math.isinf(value)):
+                raise PrescriptionError(None, f"{where}: {label} is {value}; give a number")
+        if s.radius_mm == 0:
+            raise PrescriptionError(
+                None, f"{where}: radius 0 is not a surface; use inf for a flat surface"
+            )
+        if not s.semi_diameter_mm > 0:
+            raise PrescriptionError(
+                None, f"{where}: semi-diameter {s.semi_diameter_mm} mm must be > 0"
+            )
+        if s.semi_diameter_mm >= abs(s.radius_mm):
+            raise PrescriptionError(
+                None,
+                f"{where}: semi-diameter {s.semi_diameter_mm} mm is not below |radius| "
+                f"{abs(s.radius_mm)} mm; a sphere cannot be that wide (is the aperture a "
+                "diameter? halve it)",
+            )
+        if s.material.n_d < 1.0:
+            raise PrescriptionError(
+                None, f"{where}: index n_d = {s.material.n_d} is below 1; glass has n_d > 1"
+            )
+        if not s.material.V_d > 0:
+            raise PrescriptionError(
+                None, f"{where}: Abbe number V_d = {s.material.V_d} must be > 0"
+            )
+    media = p.media()
+    stop = stops[0]
+    if media[stop + 1] != media[stop] and math.isinf(surfaces[stop].radius_mm):
+        raise PrescriptionError(
+            None,
+            f"{p.where(stop)}: the flat stop changes the medium; give the stop the "
+            "material of the space it sits in",
+        )
+    if not surfaces[-1].material.is_air:
+        raise PrescriptionError(
+            None, f"{p.where(len(surfaces) - 1)}: the last surface must exit into air"
+        )
+    for i in range(len(surfaces) - 1):
+        _check_gap(p, i)
+
+
+def _check_gap(p: Prescription, i: int) -> None:
+    """Check that surfaces i and i+1 do not cross within their common aperture."""
+    a, b = p.surfaces[i], p.surfaces[i + 1]
+    if a.thickness_mm < 0:
+        raise PrescriptionError(
+            None,
+            f"{p.where(i)}: thickness {a.thickness_mm} mm is negative, so surfaces "
+            f"{i + 1} and {i + 2} cross; thicknesses must be >= 0",
+        )
+    r_max = min(a.semi_diameter_mm, b.semi_diameter_mm)
+    r = np.linspace(0.0, r_max, 129)
+    gap = a.thickness_mm + sag_mm(b.radius_mm, r) - sag_mm(a.radius_mm, r)
+    if gap.min() >= -1e-12 * max(1.0, a.thickness_mm):
+        return
+    k = int(np.argmin(gap))
+    if gap[1] < 0:
+        raise PrescriptionError(
+            None,
+            f"{p.where(i)}: thickness {a.thickness_mm} mm makes surfaces {i + 1} and "
+            f"{i + 2} cross near the axis; increase it",
+        )
+    kind = "glass" if not a.material.is_air else "air gap"
+    raise PrescriptionError(
+        None,
+        f"{p.where(i)}: negative edge thickness: surfaces {i + 1} and {i + 2} collide "
+        f"({kind} {gap[k]:.4g} mm thick at height {r[k]:.4g} mm); increase the "
+        f"thickness {a.thickness_mm} mm or reduce the semi-diameters",
+    )

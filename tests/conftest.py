@@ -1,0 +1,32 @@
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from camval.optics import Material, Prescription, Surface
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_LENSES = ROOT.parent / "shared" / "reference-lenses"
+DATA = Path(__file__).resolve().parent / "data"
+PBRT_NAMES = ["dgauss.50mm", "telephoto.250mm", "wide.22mm", "fisheye.10mm"]
+
+
+def make_lens(rows, stop_first=True, stop_semi=2.0, stop_gap=1.0, name="test"):
+    """Build a Prescription from (radius, thickness, n_d, semi) rows, stop in front."""
+    surfaces = []
+    if stop_first:
+        surfaces.append(Surface(math.inf, stop_gap, Material(1.0), stop_semi, is_stop=True))
+    for radius, thickness, n_d, semi in rows:
+        surfaces.append(
+            Surface(radius, thickness, Material(n_d) if n_d != 1 else Material(1.0), semi)
+        )
+    return Prescription(name=name, surfaces=tuple(surfaces))
+
+
+@pytest.fixture
+def shared_lenses() -> Path:
+    if not SHARED_LENSES.is_dir():
+        pytest.fail(f"../shared/reference-lenses not found at {SHARED_LENSES}")
+    return SHARED_LENSES
