@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from optiland import optic
 from optiland.materials import IdealMaterial
+from optiland.physical_apertures import RadialAperture
 
 ROOT = Path(__file__).resolve().parents[1]
 LENSES = ROOT.parent / "shared" / "reference-lenses"
@@ -53,6 +54,7 @@ def build(table: list[list[float]]) -> optic.Optic:
             thickness=thickness if i < len(table) else 0.0,
             material=material,
             is_stop=is_stop,
+            **({"aperture": RadialAperture(r_max=aperture / 2)} if is_stop else {}),
         )
     lens.surfaces.add(index=len(table) + 1)
     lens.set_aperture(aperture_type="float_by_stop_size", value=stop_diameter)

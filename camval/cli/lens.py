@@ -52,6 +52,34 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(run=_info)
 
+    p = lsub.add_parser("distortion", help="real chief-ray distortion against field angle")
+    p.add_argument("lens", metavar="LENS")
+    p.add_argument("--focus-mm", type=float, default=None)
+    p.add_argument("--wavelength-nm", type=float, default=None)
+    p.add_argument(
+        "--fields", type=int, default=23, help="number of fields from the axis to the full field"
+    )
+    p.add_argument("--max-field-deg", type=float, default=None, help="override the full field")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_distortion)
+
+    p = lsub.add_parser("vignetting", help="relative illumination against image height")
+    p.add_argument("lens", metavar="LENS")
+    p.add_argument("--f-number", type=float, default=None)
+    p.add_argument("--focus-mm", type=float, default=None)
+    p.add_argument("--heights", type=int, default=21, help="number of image heights")
+    p.add_argument("--samples", type=int, default=128, help="pupil samples per axis per height")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_vignetting)
+
+    p = lsub.add_parser("draw", help="draw the elements with traced ray fans")
+    p.add_argument("lens", metavar="LENS")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.png")
+    p.add_argument("--f-number", type=float, default=None)
+    p.add_argument("--focus-mm", type=float, default=None)
+    p.set_defaults(run=_draw)
+
     p = lsub.add_parser("convert", help="convert a .dat or .zmx lens to camval's TOML format")
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
@@ -201,5 +229,95 @@ def _convert(args: argparse.Namespace) -> int:
     if not out.parent.is_dir():
         raise LensFileError(out, f"the folder {out.parent} does not exist")
     write_lens_toml(p, out)
+    print(f"Wrote {out}")
+    return 0
+
+
+def _distortion(args: argparse.Namespace) -> int:
+    from camval.optics import load_lens
+    from camval.trace.analysis import distortion_curve
+
+    p = load_lens(args.lens)
+    c = distortion_curve(
+        p,
+        fields=args.fields,
+        max_field_deg=args.max_field_deg,
+        focus_mm=args.focus_mm,
+        wavelength_nm=args.wavelength_nm,
+    )
+    rows = [
+        {
+            "field_deg": float(f),
+            "image_height_mm": float(h),
+            "ideal_height_mm": float(i),
+            "distortion_pct": float(dd),
+            "equidistant_height_mm": float(e),
+            "equidistant_distortion_pct": float(de),
+            "entrance_pupil_z_mm": float(z),
+        }
+        for f, h, i, dd, e, de, z in zip(
+            c.field_deg,
+            c.image_height_mm,
+            c.ideal_height_mm,
+            c.distortion_pct,
+            c.equidistant_height_mm,
+            c.equidistant_distortion_pct,
+            c.entrance_pupil_z_mm,
+            strict=True,
+        )
+    ]
+    if args.json:
+        print(dumps_json({"name": p.name, "f_eq_mm": c.f_eq_mm, "fields": rows}))
+        return 0
+    print(f"{p.name}: f_eq {c.f_eq_mm:.6f} mm; distortion against f_eq tan(θ) and f_eq θ")
+    print(
+        f"{'field deg':>10} {'height mm':>12} {'f tanθ mm':>12} {'dist %':>10} {'f θ mm':>10} {'dist(fθ) %':>11} {'EP z mm':>9}"
+    )
+    for r in rows:
+        print(
+            f"{r['field_deg']:10.3f} {r['image_height_mm']:12.6f} {r['ideal_height_mm']:12.6f} "
+            f"{r['distortion_pct']:10.5f} {r['equidistant_height_mm']:10.5f} "
+            f"{r['equidistant_distortion_pct']:11.5f} {r['entrance_pupil_z_mm']:9.4f}"
+        )
+    return 0
+
+
+def _vignetting(args: argparse.Namespace) -> int:
+    from camval.optics import load_lens
+    from camval.trace.analysis import relative_illumination
+
+    p = load_lens(args.lens)
+    ri = relative_illumination(
+        p,
+        heights=args.heights,
+        f_number=args.f_number,
+        focus_mm=args.focus_mm,
+        samples=args.samples,
+        seed=args.seed,
+    )
+    rows = [
+        {"image_height_mm": float(h), "relative_illumination": float(r), "cos4": float(c)}
+        for h, r, c in zip(ri.image_height_mm, ri.relative_illumination, ri.cos4, strict=True)
+    ]
+    if args.json:
+        print(dumps_json({"name": p.name, "samples": rows}))
+        return 0
+    print(f"{p.name}: relative illumination by pupil integration, and cos^4")
+    print(f"{'height mm':>10} {'RI':>8} {'cos^4':>8}")
+    for r in rows:
+        print(f"{r['image_height_mm']:10.4f} {r['relative_illumination']:8.4f} {r['cos4']:8.4f}")
+    return 0
+
+
+def _draw(args: argparse.Namespace) -> int:
+    from camval.errors import CamvalError
+    from camval.optics import load_lens
+    from camval.trace.draw import draw_lens
+
+    out = Path(args.output)
+    if not out.parent.is_dir():
+        raise CamvalError(f"{out}: the folder {out.parent} does not exist")
+    p = load_lens(args.lens)
+    draw_lens(p, out, f_number=args.f_number, focus_mm=args.focus_mm)
     print(f"Wrote {out}")
     return 0

@@ -148,6 +148,9 @@ def _from_document(doc: dict[str, Any], path: Path | None, lines: list[int]) -> 
             _number(raw_sensor["width_mm"], path, "defaults.sensor.width_mm", None),
             _number(raw_sensor["height_mm"], path, "defaults.sensor.height_mm", None),
         )
+    half_field = defaults.get("half_field_deg")
+    if half_field is not None:
+        half_field = _number(half_field, path, "defaults.half_field_deg", None)
     source = doc.get("source", {})
     if isinstance(source, str):
         source = {"citation": source}
@@ -166,6 +169,7 @@ def _from_document(doc: dict[str, Any], path: Path | None, lines: list[int]) -> 
         f_number=f_number,
         focus_mm=focus_mm,
         sensor=sensor,
+        half_field_deg=half_field,
         path=path,
         source_format="camval-toml",
     )
@@ -272,6 +276,8 @@ def dumps_lens(p: Prescription) -> str:
         defaults.append(
             f"sensor = {{ width_mm = {_fmt(p.sensor.width_mm)}, height_mm = {_fmt(p.sensor.height_mm)} }}"
         )
+    if p.half_field_deg is not None:
+        defaults.append(f"half_field_deg = {_fmt(p.half_field_deg)}")
     if defaults:
         out += ["[defaults]", *defaults, ""]
     last = len(p.surfaces) - 1

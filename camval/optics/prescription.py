@@ -125,6 +125,8 @@ class Prescription:
         Default focus distance, object to image plane, mm (``inf`` default).
     sensor : SensorSpec or None
         Default sensor.
+    half_field_deg : float or None
+        Design half field (the field that fills the design image circle), degrees.
     path : Path or None
         File the prescription was read from.
     source_format : str
@@ -139,6 +141,7 @@ class Prescription:
     f_number: float | None = None
     focus_mm: float = math.inf
     sensor: SensorSpec | None = None
+    half_field_deg: float | None = None
     path: Path | None = None
     source_format: str = "camval-toml"
 

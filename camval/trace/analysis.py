@@ -1,0 +1,275 @@
+"""What real rays say about a lens: distortion, relative illumination, pupil shift.
+
+These are the prescription-derived truths of DESIGN.md that calibration is
+compared with. They use the real-ray tracer, never the renderer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from camval.errors import CamvalError
+from camval.optics.paraxial import ParaxialData, paraxial_analysis
+from camval.optics.prescription import Prescription
+from camval.trace.chief import max_chief_field_rad, trace_chief_rays
+from camval.trace.tracer import LensGeometry, lens_geometry, trace_rays
+
+__all__ = [
+    "DistortionCurve",
+    "FieldError",
+    "RelativeIllumination",
+    "distortion_curve",
+    "full_field_rad",
+    "pupil_irradiance",
+    "reachable_field_rad",
+    "relative_illumination",
+]
+
+
+class FieldError(CamvalError, ValueError):
+    """A field angle that no chief ray of the lens can reach."""
+
+
+def reachable_field_rad(par: ParaxialData, geometry: LensGeometry) -> float:
+    """Widest field whose chief ray reaches the image plane through the stop centre."""
+    limit = max_chief_field_rad(geometry, par)
+    scales = np.linspace(1.0, 0.5, 201)
+    found = trace_chief_rays(geometry, par, limit * scales).found
+    return float(limit * scales[np.argmax(found)]) if found.any() else 0.0
+
+
+def full_field_rad(p: Prescription, par: ParaxialData, geometry: LensGeometry) -> float:
+    """Return the lens's full field (rad).
+
+    The design half field of the lens file (the field that fills the design image
+    circle) where a chief ray reaches it; else, and for files without one, the
+    widest field a chief ray reaches the image plane through the stop centre (the
+    pbrt fisheye's clear apertures stop chief rays at about 74.7°, short of the
+    design's 77.95°).
+    """
+    limit = reachable_field_rad(par, geometry)
+    if p.half_field_deg is not None:
+        return min(math.radians(p.half_field_deg), limit)
+    return limit
+
+
+@dataclass(frozen=True)
+class DistortionCurve:
+    """Real chief-ray image height and distortion against field angle.
+
+    Attributes
+    ----------
+    field_deg : ndarray of shape (F,)
+    image_height_mm : ndarray of shape (F,)
+        Real chief ray on the image plane (NaN where no chief ray exists).
+    ideal_height_mm : ndarray of shape (F,)
+        ``f_eq tan θ`` (rectilinear reference; NaN at and beyond 90°).
+    distortion_pct : ndarray of shape (F,)
+        ``100 (h_real - f_eq tan θ) / (f_eq tan θ)``; 0 on the axis.
+    equidistant_height_mm, equidistant_distortion_pct : ndarray of shape (F,)
+        The angle-based reference ``f_eq θ`` for fisheye lenses.
+    entrance_pupil_z_mm : ndarray of shape (F,)
+        Where the object-space chief ray crosses the axis (from the first vertex).
+    f_eq_mm : float
+    """
+
+    field_deg: np.ndarray
+    image_height_mm: np.ndarray
+    ideal_height_mm: np.ndarray
+    distortion_pct: np.ndarray
+    equidistant_height_mm: np.ndarray
+    equidistant_distortion_pct: np.ndarray
+    entrance_pupil_z_mm: np.ndarray
+    f_eq_mm: float
+
+
+def distortion_curve(
+    p: Prescription,
+    *,
+    fields: int = 23,
+    max_field_deg: float | None = None,
+    field_deg: np.ndarray | None = None,
+    focus_mm: float | None = None,
+    wavelength_nm: float | None = None,
+) -> DistortionCurve:
+    """Distortion of the real chief ray against field, from the axis to the full field.
+
+    Parameters
+    ----------
+    p : Prescription
+    fields : int
+        Number of evenly spaced fields from 0 to the full field.
+    max_field_deg : float, optional
+        Override the full field (the design half field, or the chief-ray limit).
+    field_deg : ndarray, optional
+        Explicit fields instead of ``fields``/``max_field_deg``.
+    focus_mm, wavelength_nm : float, optional
+        As in :func:`camval.optics.paraxial_analysis`.
+
+    Raises
+    ------
+    FieldError
+        If a requested field is beyond what any chief ray reaches.
+    """
+    par = paraxial_analysis(p, focus_mm=focus_mm, wavelength_nm=wavelength_nm)
+    g = lens_geometry(p, par)
+    if field_deg is None:
+        top = math.degrees(full_field_rad(p, par, g)) if max_field_deg is None else max_field_deg
+        field_deg = np.linspace(0.0, top, fields)
+    theta = np.radians(np.asarray(field_deg, dtype=float))
+    chief = trace_chief_rays(g, par, theta)
+    ep_z = np.where(theta == 0, par.entrance_pupil_z_mm, chief.entrance_pupil_z_mm)
+    if not np.all(chief.found):
+        bad = np.degrees(theta[~chief.found])
+        limit = math.degrees(reachable_field_rad(par, g))
+        raise FieldError(
+            f"{p.name}: no chief ray reaches the image plane at field {bad[0]:.4g}° "
+            f"(the chief rays of this lens reach at most about {limit:.4g}°); "
+            "lower --max-field-deg"
+        )
+    h = chief.image_height_mm
+    f = par.f_eq_mm
+    rect = np.where(theta < math.pi / 2, f * np.tan(np.minimum(theta, 1.5)), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dist = np.where(theta > 0, 100.0 * (h - rect) / rect, 0.0)
+        equi = f * theta
+        dist_eq = np.where(theta > 0, 100.0 * (h - equi) / equi, 0.0)
+    return DistortionCurve(
+        field_deg=np.degrees(theta),
+        image_height_mm=h,
+        ideal_height_mm=rect,
+        distortion_pct=dist,
+        equidistant_height_mm=equi,
+        equidistant_distortion_pct=dist_eq,
+        entrance_pupil_z_mm=ep_z,
+        f_eq_mm=f,
+    )
+
+
+def pupil_irradiance(
+    g: LensGeometry,
+    par: ParaxialData,
+    height_mm: np.ndarray,
+    *,
+    samples: int = 128,
+    bounds_grid: int = 64,
+    seed: int = 0,
+    wavelength_nm: float | None = None,
+) -> np.ndarray:
+    """Irradiance per unit scene radiance at film points, by pupil integration.
+
+    ``E / L = ∫ cos⁴θ / Δz² dA`` over the plane of the rear vertex (Δz from the
+    film to that plane), counting the directions whose rays leave the front of the
+    lens. The integration region is bounded per film point as pbrt does (a coarse
+    grid over the rear element finds the box of rays that pass) and sampled by a
+    jittered ``samples x samples`` grid (seeded).
+
+    Parameters
+    ----------
+    height_mm : ndarray of shape (H,)
+        Film points ``(0, h)`` on the image plane.
+
+    Returns
+    -------
+    ndarray of shape (H,)
+        ``E / L`` in steradians (projected solid angle of the effective pupil).
+    """
+    lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
+    z_film = par.image_plane_z_mm
+    z_rear = g.vertex_z_mm[-1]
+    dz = z_film - z_rear
+    rear = g.semi_diameter_mm[-1] * 1.05
+    rng = np.random.default_rng(seed)
+    out = np.zeros(len(height_mm))
+
+    def through(h: float, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o = np.broadcast_to(np.array([0.0, h, z_film]), (*px.shape, 3))
+        d = np.stack([px, py - h, np.full_like(px, -dz)], axis=-1)
+        norm = np.linalg.norm(d, axis=-1, keepdims=True)
+        d = d / norm
+        r = trace_rays(g, o, d, wavelength_nm=lam, toward="scene")
+        return r.alive, d[..., 2]
+
+    for i, h in enumerate(np.asarray(height_mm, dtype=float)):
+        # Bound the region of the rear plane that passes, on a coarse grid
+        u = np.linspace(-rear, rear, bounds_grid)
+        gx, gy = np.meshgrid(u, u, indexing="xy")
+        ok, _ = through(h, gx, gy)
+        if not ok.any():
+            continue
+        cell = u[1] - u[0]
+        x0, x1 = gx[ok].min() - cell, gx[ok].max() + cell
+        y0, y1 = gy[ok].min() - cell, gy[ok].max() + cell
+        # Jittered samples inside the bounds
+        j = (np.arange(samples)[None, :] + rng.random((samples, samples))) / samples
+        k = (np.arange(samples)[:, None] + rng.random((samples, samples))) / samples
+        px, py = x0 + (x1 - x0) * j, y0 + (y1 - y0) * k
+        ok, cos_t = through(h, px, py)
+        area = (x1 - x0) * (y1 - y0)
+        out[i] = area * np.mean(np.where(ok, cos_t**4, 0.0)) / dz**2
+    return out
+
+
+@dataclass(frozen=True)
+class RelativeIllumination:
+    """Relative illumination against image height.
+
+    Attributes
+    ----------
+    image_height_mm : ndarray of shape (H,)
+    relative_illumination : ndarray of shape (H,)
+        ``E(h) / E(0)`` by pupil integration (natural and mechanical vignetting).
+    cos4 : ndarray of shape (H,)
+        ``cos⁴θ'`` with θ' the angle from the exit-pupil centre to the film point.
+    irradiance_per_radiance_sr : ndarray of shape (H,)
+        ``E / L`` itself.
+    """
+
+    image_height_mm: np.ndarray
+    relative_illumination: np.ndarray
+    cos4: np.ndarray
+    irradiance_per_radiance_sr: np.ndarray
+
+
+def relative_illumination(
+    p: Prescription,
+    *,
+    heights: int = 21,
+    max_height_mm: float | None = None,
+    f_number: float | None = None,
+    focus_mm: float | None = None,
+    samples: int = 128,
+    seed: int = 0,
+) -> RelativeIllumination:
+    """Relative illumination from the axis to the full-field image height.
+
+    Parameters
+    ----------
+    p : Prescription
+    heights : int
+        Number of evenly spaced image heights.
+    max_height_mm : float, optional
+        Default: the real chief-ray image height at the full field.
+    f_number, focus_mm : float, optional
+        As in :func:`camval.optics.paraxial_analysis`.
+    samples : int
+        Pupil samples per axis for each image height.
+    seed : int
+        Seed of the jittered pupil sampling.
+    """
+    par = paraxial_analysis(p, f_number=f_number, focus_mm=focus_mm)
+    g = lens_geometry(p, par)
+    if max_height_mm is None:
+        theta = full_field_rad(p, par, g)
+        max_height_mm = float(trace_chief_rays(g, par, np.array([theta])).image_height_mm[0])
+    h = np.linspace(0.0, max_height_mm, heights)
+    e = pupil_irradiance(g, par, h, samples=samples, seed=seed)
+    if e[0] <= 0:
+        raise CamvalError(f"{p.name}: no ray reaches the axis of the image; is the stop open?")
+    cos_t = (par.image_plane_z_mm - par.exit_pupil_z_mm) / np.hypot(
+        h, par.image_plane_z_mm - par.exit_pupil_z_mm
+    )
+    return RelativeIllumination(h, e / e[0], cos_t**4, e)

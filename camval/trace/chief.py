@@ -1,0 +1,168 @@
+"""Real chief rays: aimed at the real centre of the stop, not the paraxial pupil.
+
+A chief ray passes through the centre of the aperture stop. camval finds it from
+the stop side: rays leave the stop centre at angles φ and are traced out of the
+front of the lens; the object-space field angle θ(φ) they come out at is
+tabulated, inverted by interpolation and refined by secant steps until the field
+error is below 1e-13 rad. This works where aiming from object space fails (the
+entrance pupil of a fisheye moves far forward at wide fields) and gives the widest
+field that any chief ray can reach.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from camval.optics.paraxial import ParaxialData
+from camval.trace.tracer import ALIVE, LensGeometry, TraceResult, trace_rays
+
+__all__ = ["ChiefRays", "max_chief_field_rad", "trace_chief_rays"]
+
+
+@dataclass(frozen=True)
+class ChiefRays:
+    """Chief rays of a set of fields, traced to the image plane.
+
+    Attributes
+    ----------
+    field_rad : ndarray of shape (F,)
+        Requested field angles (object at infinity: the ray's angle to the axis;
+        finite focus: the angle at which the paraxial entrance pupil sees the
+        object point).
+    origin, direction : ndarray of shape (F, 3)
+        Object-space chief rays in the lens frame (origin on the object plane at a
+        finite focus).
+    image : TraceResult
+        The rays at the image plane; ``origin[:, 1]`` is the image height.
+    found : ndarray of bool, shape (F,)
+        The field has a chief ray that reaches the image plane.
+    """
+
+    field_rad: np.ndarray
+    origin: np.ndarray
+    direction: np.ndarray
+    image: TraceResult
+    found: np.ndarray
+
+    @property
+    def image_height_mm(self) -> np.ndarray:
+        """Real chief-ray image height (NaN where no chief ray exists), shape (F,)."""
+        return np.where(self.found, self.image.origin[:, 1], np.nan)
+
+    @property
+    def entrance_pupil_z_mm(self) -> np.ndarray:
+        """Where each object-space chief ray crosses the axis (lens frame z), shape (F,).
+
+        Its spread over field is the non-centrality of the lens.
+        """
+        o, d = self.origin, self.direction
+        with np.errstate(divide="ignore", invalid="ignore"):
+            z = o[:, 2] - o[:, 1] * d[:, 2] / d[:, 1]
+        return np.where(self.found & (d[:, 1] != 0), z, np.nan)
+
+
+def _from_stop(geometry: LensGeometry, par: ParaxialData, phi: np.ndarray, lam: float):
+    """Trace rays from the stop centre at angles φ out of the front of the lens."""
+    s = geometry.stop_index
+    z_s = geometry.vertex_z_mm[s]
+    o = np.stack([np.zeros_like(phi), np.zeros_like(phi), np.full_like(phi, z_s)], axis=-1)
+    # toward the scene: direction with -z; φ > 0 rises toward +y going backward
+    d = np.stack([np.zeros_like(phi), -np.sin(phi), -np.cos(phi)], axis=-1)
+    if s == 0:
+        return o, -d, np.ones(phi.shape, bool)
+    r = trace_rays(
+        geometry, o, d, wavelength_nm=lam, toward="scene", first_surface=s - 1, last_surface=0
+    )
+    # the object-space ray, reversed to run toward the lens
+    return r.origin, -r.direction, r.alive
+
+
+def _field_of(par: ParaxialData, o: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Field angle of object-space rays (point o, direction d toward the lens)."""
+    if math.isinf(par.focus_mm):
+        return np.arctan2(d[:, 1], d[:, 2])
+    # height where the ray meets the object plane, seen from the paraxial entrance pupil
+    t = (par.object_z_mm - o[:, 2]) / np.where(d[:, 2] != 0, d[:, 2], 1.0)
+    y_obj = o[:, 1] + t * d[:, 1]
+    return np.arctan2(-y_obj, par.entrance_pupil_z_mm - par.object_z_mm)
+
+
+def _table(geometry: LensGeometry, par: ParaxialData, lam: float, count: int = 4097):
+    phi = np.linspace(0.0, math.radians(89.9), count)
+    o, d, ok = _from_stop(geometry, par, phi, lam)
+    theta = np.where(ok, _field_of(par, o, d), np.nan)
+    # keep the monotonic run that starts on the axis
+    good = ok & np.isfinite(theta)
+    rising = np.concatenate([[True], np.diff(np.where(good, theta, -1e9)) > 0])
+    end = int(np.argmin(good & rising)) if not np.all(good & rising) else count
+    return phi[:end], theta[:end]
+
+
+def max_chief_field_rad(
+    geometry: LensGeometry, par: ParaxialData, wavelength_nm: float | None = None
+) -> float:
+    """Widest field (rad) whose chief ray leaves the front of the lens through the stop centre.
+
+    Rays from the stop centre must also reach the image plane; that is checked by
+    :func:`trace_chief_rays` (``found``).
+    """
+    lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
+    _, theta = _table(geometry, par, lam)
+    return float(theta[-1]) if theta.size else 0.0
+
+
+def trace_chief_rays(
+    geometry: LensGeometry,
+    par: ParaxialData,
+    field_rad: np.ndarray,
+    *,
+    wavelength_nm: float | None = None,
+) -> ChiefRays:
+    """Find and trace the real chief rays of the fields ``field_rad``.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+    par : ParaxialData
+        Focus and pupils; the image plane is ``par.image_plane_z_mm``.
+    field_rad : ndarray of shape (F,)
+        Field angles in radians, >= 0. Fields at and beyond π/2 work where the
+        lens takes them (fisheyes); fields no chief ray reaches give ``found`` False.
+    wavelength_nm : float, optional
+        Default: the paraxial analysis's wavelength.
+
+    Returns
+    -------
+    ChiefRays
+    """
+    lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
+    theta = np.atleast_1d(np.asarray(field_rad, dtype=float))
+    phi_tab, theta_tab = _table(geometry, par, lam)
+    reachable = (theta >= 0) & (theta <= (theta_tab[-1] if theta_tab.size else -1.0))
+    phi = np.interp(theta, theta_tab, phi_tab) if theta_tab.size > 1 else np.zeros_like(theta)
+    # Refine by secant steps on φ
+    step = 1e-7
+    for _ in range(8):
+        o, d, ok = _from_stop(geometry, par, phi, lam)
+        err = _field_of(par, o, d) - theta
+        o2, d2, _ = _from_stop(geometry, par, phi + step, lam)
+        slope = (_field_of(par, o2, d2) - theta - err) / step
+        upd = reachable & ok & (slope > 0)
+        phi = np.where(upd, phi - err / np.where(slope > 0, slope, 1.0), phi)
+        if np.all(~upd | (np.abs(err) < 1e-13)):
+            break
+    o, d, ok = _from_stop(geometry, par, phi, lam)
+    if not math.isinf(par.focus_mm):
+        # start the ray on the object plane
+        t = (par.object_z_mm - o[:, 2]) / np.where(d[:, 2] != 0, d[:, 2], 1.0)
+        o = o + t[:, None] * d
+    else:
+        lead = 2.0 * (par.total_track_mm + max(geometry.semi_diameter_mm))
+        o = o - lead * d
+    image = trace_rays(geometry, o, d, wavelength_nm=lam, to_z_mm=par.image_plane_z_mm)
+    field_ok = np.abs(_field_of(par, o, d) - theta) < 1e-9
+    found = reachable & ok & field_ok & (image.status == ALIVE)
+    return ChiefRays(theta, o, d, image, found)

@@ -1,0 +1,247 @@
+"""Sequential real-ray tracing through a lens prescription (Kolb 1995).
+
+Rays are traced surface by surface in the lens frame (z toward the image, first
+vertex at z = 0, mm). Each step intersects the sphere with a curvature-based form
+that is exact for flat surfaces and free of cancellation for large radii, clips by
+the clear aperture (the stop at its current setting), and refracts by Snell's law
+in vector form. A ray that misses a surface, falls outside an aperture or is
+totally internally reflected is marked dead with the reason and surface; its
+numbers stay finite (the last valid state), never NaN.
+
+The kernel is written once against :class:`camval.backend.ArrayOps`, so it runs
+on numpy (the float64 reference) and on torch (CPU or CUDA, float32 or float64).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Literal
+
+from camval.backend import get_ops
+from camval.errors import CamvalError
+from camval.optics.paraxial import ParaxialData
+from camval.optics.prescription import Prescription
+
+__all__ = [
+    "ALIVE",
+    "CLIPPED",
+    "MISSED",
+    "TIR",
+    "LensGeometry",
+    "TraceError",
+    "TraceResult",
+    "lens_geometry",
+    "trace_rays",
+]
+
+ALIVE, MISSED, CLIPPED, TIR = 0, 1, 2, 3
+STATUS_NAMES = {
+    ALIVE: "alive",
+    MISSED: "missed",
+    CLIPPED: "clipped",
+    TIR: "total internal reflection",
+}
+
+
+class TraceError(CamvalError, ValueError):
+    """Bad tracer input: shapes, directions, a wavelength the glass cannot take."""
+
+
+@dataclass(frozen=True)
+class LensGeometry:
+    """The numbers the tracer needs, at one stop setting.
+
+    Attributes
+    ----------
+    vertex_z_mm : tuple of float
+        Vertex of each surface, lens frame.
+    curvature_per_mm : tuple of float
+        ``1 / radius`` (0 for flat).
+    semi_diameter_mm : tuple of float
+        Clear aperture radius; the stop's at the current f-number setting.
+    stop_index : int
+    prescription : Prescription
+        The lens (for the indices at any wavelength).
+    """
+
+    vertex_z_mm: tuple[float, ...]
+    curvature_per_mm: tuple[float, ...]
+    semi_diameter_mm: tuple[float, ...]
+    stop_index: int
+    prescription: Prescription
+
+    def indices(self, wavelength_nm: float) -> tuple[float, ...]:
+        """Index of each medium (object space first), N + 1 values."""
+        return tuple(float(n) for n in self.prescription.indices(wavelength_nm))
+
+
+def lens_geometry(prescription: Prescription, paraxial: ParaxialData | None = None) -> LensGeometry:
+    """Tracer geometry of a lens, with the stop narrowed to ``paraxial``'s setting."""
+    p = prescription
+    semis = [s.semi_diameter_mm for s in p.surfaces]
+    if paraxial is not None:
+        semis[p.stop_index] = paraxial.stop_semi_diameter_mm
+    return LensGeometry(
+        vertex_z_mm=tuple(float(z) for z in p.vertex_z_mm),
+        curvature_per_mm=tuple(s.curvature_per_mm for s in p.surfaces),
+        semi_diameter_mm=tuple(semis),
+        stop_index=p.stop_index,
+        prescription=p,
+    )
+
+
+@dataclass(frozen=True)
+class TraceResult:
+    """Rays after the trace.
+
+    Attributes
+    ----------
+    origin : array of shape (..., 3)
+        Point on the last surface traced (or on the target plane), mm, lens frame.
+    direction : array of shape (..., 3)
+        Unit direction after the last refraction.
+    alive : bool array of shape (...)
+    status : int8 array of shape (...)
+        ALIVE, MISSED, CLIPPED or TIR.
+    surface : int8 array of shape (...)
+        0-based surface where a dead ray died (-1 for live rays).
+    """
+
+    origin: Any
+    direction: Any
+    alive: Any
+    status: Any
+    surface: Any
+
+
+def trace_rays(
+    geometry: LensGeometry,
+    origin: Any,
+    direction: Any,
+    *,
+    wavelength_nm: float,
+    toward: Literal["film", "scene"] = "film",
+    to_z_mm: float | None = None,
+    first_surface: int | None = None,
+    last_surface: int | None = None,
+    backend: str | None = None,
+) -> TraceResult:
+    """Trace rays through every surface of the lens.
+
+    Parameters
+    ----------
+    geometry : LensGeometry
+        From :func:`lens_geometry`.
+    origin : array of shape (..., 3)
+        Ray origins in the lens frame, mm: in object space for ``toward="film"``,
+        in image space (e.g. on the film) for ``toward="scene"``.
+    direction : array of shape (..., 3)
+        Unit directions, same shape.
+    wavelength_nm : float
+        Vacuum wavelength; the glasses' indices follow it.
+    toward : {"film", "scene"}
+        ``"film"`` traces object side to image side (surface 1 first);
+        ``"scene"`` traces from the film out of the front (last surface first).
+    to_z_mm : float, optional
+        After the last surface, carry live rays on to the plane z = to_z_mm.
+    first_surface, last_surface : int, optional
+        0-based surfaces to start and end with, in the order of travel (default:
+        all). E.g. ``toward="scene", first_surface=stop - 1, last_surface=0``
+        traces rays that start at the stop out of the front of the lens.
+    backend : {"numpy", "torch"}, optional
+        Default: inferred from the arrays.
+
+    Returns
+    -------
+    TraceResult
+        Same batch shape, dtype and device as the inputs.
+    """
+    ops = get_ops(origin, direction, backend=backend)
+    if tuple(origin.shape) != tuple(direction.shape) or origin.shape[-1] != 3:
+        raise TraceError(
+            f"origin {tuple(origin.shape)} and direction {tuple(direction.shape)} must both be (..., 3)"
+        )
+    if not (wavelength_nm > 0 and math.isfinite(wavelength_nm)):
+        raise TraceError(f"wavelength must be > 0 nm, got {wavelength_nm}")
+    n_media = geometry.indices(wavelength_nm)
+    count = len(geometry.vertex_z_mm)
+    if toward == "film":
+        first = 0 if first_surface is None else first_surface
+        last = count - 1 if last_surface is None else last_surface
+        order = range(first, last + 1)
+    else:
+        first = count - 1 if first_surface is None else first_surface
+        last = 0 if last_surface is None else last_surface
+        order = range(first, last - 1, -1)
+
+    x, y, z = origin[..., 0], origin[..., 1], origin[..., 2]
+    dx, dy, dz = direction[..., 0], direction[..., 1], direction[..., 2]
+    alive = ops.full_like(x, True, dtype=bool if ops.name == "numpy" else ops.xp.bool)
+    status = ops.full_like(x, ALIVE, dtype=ops.int8())
+    died_at = ops.full_like(x, -1, dtype=ops.int8())
+
+    for k in order:
+        zk = geometry.vertex_z_mm[k]
+        c = geometry.curvature_per_mm[k]
+        semi = geometry.semi_diameter_mm[k]
+        n1, n2 = (n_media[k], n_media[k + 1]) if toward == "film" else (n_media[k + 1], n_media[k])
+
+        # Move to the vertex plane, then intersect the sphere c|p|^2 - 2 p_z = 0 by
+        # the root nearest that plane (the vertex cap), t = C / (-B - sign(B) sqrt(B^2 - c C))
+        pz = z - zk
+        has_dz = dz != 0
+        t0 = ops.where(has_dz, -pz / ops.where(has_dz, dz, 1.0), 0.0)
+        x, y, pz = x + t0 * dx, y + t0 * dy, pz + t0 * dz
+        if c == 0.0:
+            hit = has_dz
+            t = -pz / ops.where(has_dz, dz, 1.0)
+        else:
+            b = c * (x * dx + y * dy + pz * dz) - dz
+            cc = c * (x * x + y * y + pz * pz) - 2.0 * pz
+            disc = b * b - c * cc
+            den = -b - ops.copysign(ops.sqrt0(disc), b)
+            hit = (disc >= 0) & (den != 0)
+            t = cc / ops.where(hit, den, 1.0)
+        z = pz + zk
+        newly = alive & ~hit
+        status = ops.where(newly, MISSED, status)
+        died_at = ops.where(newly, k, died_at)
+        alive = alive & hit
+        t = ops.where(alive, t, 0.0)
+        x, y, z = x + t * dx, y + t * dy, z + t * dz
+
+        # Clip by the clear aperture
+        inside = x * x + y * y <= semi * semi
+        newly = alive & ~inside
+        status = ops.where(newly, CLIPPED, status)
+        died_at = ops.where(newly, k, died_at)
+        alive = alive & inside
+        if n1 == n2:
+            continue
+
+        # Refract by Snell's law; the unit normal of the sphere is (c x, c y, c (z - zk) - 1)
+        nx, ny, nz = c * x, c * y, c * (z - zk) - 1.0
+        cosi = -(nx * dx + ny * dy + nz * dz)
+        eta = n1 / n2
+        k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
+        newly = alive & (k2 < 0)
+        status = ops.where(newly, TIR, status)
+        died_at = ops.where(newly, k, died_at)
+        alive = alive & (k2 >= 0)
+        g = eta * cosi - ops.copysign(ops.sqrt0(k2), cosi)
+        dx = ops.where(alive, eta * dx + g * nx, dx)
+        dy = ops.where(alive, eta * dy + g * ny, dy)
+        dz = ops.where(alive, eta * dz + g * nz, dz)
+
+    if to_z_mm is not None:
+        ok = alive & (dz != 0)
+        t = ops.where(ok, (to_z_mm - z) / ops.where(dz != 0, dz, 1.0), 0.0)
+        x, y, z = x + t * dx, y + t * dy, z + t * dz
+    return TraceResult(
+        origin=ops.stack_last([x, y, z]),
+        direction=ops.stack_last([dx, dy, dz]),
+        alive=alive,
+        status=status,
+        surface=died_at,
+    )

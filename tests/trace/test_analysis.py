@@ -1,0 +1,134 @@
+"""Distortion and relative illumination from real rays, against independent references."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from camval.cli import main
+from camval.optics import load_lens, paraxial_analysis
+from camval.trace.analysis import (
+    FieldError,
+    distortion_curve,
+    pupil_irradiance,
+    relative_illumination,
+)
+from camval.trace.tracer import lens_geometry, trace_rays
+from tests.conftest import DATA
+
+REF = json.loads((DATA / "reference_distortion.json").read_text())
+
+
+def test_double_gauss_distortion_against_optiland():
+    field = np.array(REF["field_deg"])
+    ref = np.array(REF["distortion_pct"]["iterative"])  # Optiland, chief ray aimed at the real stop
+    c = distortion_curve(load_lens("dgauss.50mm"), field_deg=field)
+    assert np.max(np.abs(c.distortion_pct[1:] - ref[1:])) < 1e-3
+    at20 = c.distortion_pct[field == 20.0][0]
+    assert abs(at20 - ref[field == 20.0][0]) < 1e-3
+    # aiming at the paraxial pupil instead would be off by more than the tolerance
+    paraxial_aim = np.array(REF["distortion_pct"]["paraxial"])
+    assert abs(at20 - paraxial_aim[field == 20.0][0]) > 3e-3
+
+
+def test_fisheye_equidistant_reference_and_unreachable_field():
+    c = distortion_curve(load_lens("fisheye.10mm"), fields=7)
+    # a fisheye follows f·θ far better than f·tanθ at its full field
+    assert abs(c.equidistant_distortion_pct[-1]) < 5 < abs(c.distortion_pct[-1])
+    assert c.field_deg[-1] > 70
+    with pytest.raises(FieldError, match="no chief ray reaches"):
+        distortion_curve(load_lens("fisheye.10mm"), field_deg=np.array([10.0, 90.0, 100.0]))
+
+
+def test_entrance_pupil_moves_with_field():
+    c = distortion_curve(load_lens("fisheye.10mm"), fields=5)
+    par = paraxial_analysis(load_lens("fisheye.10mm"))
+    assert c.entrance_pupil_z_mm[0] == pytest.approx(par.entrance_pupil.z_mm)
+    assert c.entrance_pupil_z_mm[-1] < c.entrance_pupil_z_mm[0] - 1.0  # moves forward
+
+
+def brute_force_irradiance(g, par, h, n=700):
+    """E/L on a dense regular grid over the whole rear element (no bounds, no jitter)."""
+    z_film, z_rear = par.image_plane_z_mm, g.vertex_z_mm[-1]
+    dz = z_film - z_rear
+    a = g.semi_diameter_mm[-1] * 1.05
+    u = (np.arange(n) + 0.5) / n * 2 * a - a
+    px, py = np.meshgrid(u, u)
+    o = np.broadcast_to(np.array([0.0, h, z_film]), (*px.shape, 3))
+    d = np.stack([px, py - h, np.full_like(px, -dz)], -1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    r = trace_rays(g, o, d, wavelength_nm=par.wavelength_nm, toward="scene")
+    return (2 * a) ** 2 * np.mean(np.where(r.alive, d[..., 2] ** 4, 0.0)) / dz**2
+
+
+@pytest.mark.parametrize("f_number", [None, 4.0])
+def test_relative_illumination_against_brute_force_grid(f_number):
+    p = load_lens("dgauss.50mm")
+    ri = relative_illumination(p, heights=5, f_number=f_number, samples=160)
+    par = paraxial_analysis(p, f_number=f_number)
+    g = lens_geometry(p, par)
+    brute = np.array([brute_force_irradiance(g, par, h) for h in ri.image_height_mm])
+    assert np.max(np.abs(ri.relative_illumination - brute / brute[0])) < 2e-3
+    # on the axis, E/L = pi/4 / N_w^2 approximately (exact for an aplanatic lens)
+    assert ri.irradiance_per_radiance_sr[0] == pytest.approx(
+        math.pi / (4 * par.working_f_number**2), rel=0.02
+    )
+    # mechanical vignetting: at full field the real falloff is far stronger than cos^4;
+    # stopped down, near the axis, pupil aberration can lift RI a little above cos^4
+    assert ri.relative_illumination[-1] < ri.cos4[-1] - 0.05
+    if f_number is None:
+        assert np.all(ri.relative_illumination[1:] < ri.cos4[1:])
+
+
+def test_pupil_integration_is_seeded():
+    p = load_lens("wide.22mm")
+    par = paraxial_analysis(p)
+    g = lens_geometry(p, par)
+    h = np.array([0.0, 8.0])
+    a = pupil_irradiance(g, par, h, samples=32, seed=4)
+    assert np.array_equal(a, pupil_irradiance(g, par, h, samples=32, seed=4))
+    assert not np.array_equal(a, pupil_irradiance(g, par, h, samples=32, seed=5))
+
+
+def test_cli_distortion_and_vignetting_json(capsys):
+    assert main(["lens", "distortion", "dgauss.50mm", "--fields", "5", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    row = doc["fields"][-1]
+    assert {"field_deg", "image_height_mm", "ideal_height_mm", "distortion_pct"} <= set(row)
+    assert row["field_deg"] == pytest.approx(22.0)
+    assert (
+        main(
+            [
+                "lens",
+                "vignetting",
+                "dgauss.50mm",
+                "--f-number",
+                "4",
+                "--heights",
+                "4",
+                "--samples",
+                "48",
+                "--json",
+            ]
+        )
+        == 0
+    )
+    doc = json.loads(capsys.readouterr().out)
+    assert {"image_height_mm", "relative_illumination", "cos4"} <= set(doc["samples"][0])
+    assert doc["samples"][0]["relative_illumination"] == 1.0
+
+
+def test_cli_draw_writes_png(tmp_path, capsys):
+    out = tmp_path / "dg.png"
+    assert main(["lens", "draw", "dgauss.50mm", "-o", str(out)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
+    assert main(["lens", "draw", "dgauss.50mm", "-o", str(tmp_path / "no" / "x.png")]) == 2
+
+
+def test_cli_unreachable_field_is_exit_2(capsys):
+    assert main(["lens", "distortion", "fisheye.10mm", "--max-field-deg", "95"]) == 2
+    assert "no chief ray reaches" in capsys.readouterr().err
