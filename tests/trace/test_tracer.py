@@ -145,7 +145,7 @@ def test_total_internal_reflection_is_masked_not_nan():
 
 
 def test_rim_rays():
-    p, par, g = geom("singlet.bk7")
+    _, _, g = geom("singlet.bk7")
     stop = g.semi_diameter_mm[0]
     o = np.array([[0.0, stop, -1.0], [0.0, stop * (1 + 1e-9), -1.0], [stop, 0.0, -1.0]])
     d = np.tile([0.0, 0.0, 1.0], (3, 1))
@@ -201,7 +201,7 @@ def test_no_nan_and_unit_directions(x, y, ax, ay, name, toward):
 
 def test_numpy_against_torch_and_float32():
     torch = pytest.importorskip("torch")
-    p, par, g = geom("dgauss.50mm")
+    _, par, g = geom("dgauss.50mm")
     rng = np.random.default_rng(3)
     n = 5000
     o = np.stack([rng.uniform(-10, 10, n), rng.uniform(-10, 10, n), np.full(n, -5.0)], -1)
