@@ -73,6 +73,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_vignetting)
 
+    p = lsub.add_parser(
+        "spot", help="spot centroid against the chief ray, and lateral colour, at a field"
+    )
+    p.add_argument("lens", metavar="LENS")
+    p.add_argument("--field-deg", type=float, required=True)
+    p.add_argument("--f-number", type=float, default=None)
+    p.add_argument("--focus-mm", type=float, default=None)
+    p.add_argument("--wavelength-nm", type=float, default=None)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_spot)
+
     p = lsub.add_parser("draw", help="draw the elements with traced ray fans")
     p.add_argument("lens", metavar="LENS")
     p.add_argument("-o", "--output", required=True, metavar="FILE.png")
@@ -320,4 +331,34 @@ def _draw(args: argparse.Namespace) -> int:
     p = load_lens(args.lens)
     draw_lens(p, out, f_number=args.f_number, focus_mm=args.focus_mm)
     print(f"Wrote {out}")
+    return 0
+
+
+def _spot(args: argparse.Namespace) -> int:
+    from dataclasses import asdict
+
+    from camval.optics import load_lens
+    from camval.trace.analysis import spot
+
+    p = load_lens(args.lens)
+    s = spot(
+        p,
+        args.field_deg,
+        focus_mm=args.focus_mm,
+        f_number=args.f_number,
+        wavelength_nm=args.wavelength_nm,
+    )
+    doc = {"name": p.name, **asdict(s)}
+    if args.json:
+        print(dumps_json(doc))
+        return 0
+    rows = [
+        ("field", f"{s.field_deg:g} deg"),
+        ("chief-ray height", f"{s.chief_height_mm:.6f} mm"),
+        ("spot centroid", f"({s.centroid_mm[0]:.6f}, {s.centroid_mm[1]:.6f}) mm"),
+        ("centroid - chief", f"{s.centroid_minus_chief_mm * 1000:.3f} um"),
+        ("RMS radius", f"{s.rms_radius_mm * 1000:.3f} um ({s.rays} rays)"),
+        ("lateral colour (F - C)", f"{s.lateral_colour_mm * 1000:.3f} um"),
+    ]
+    print(format_table(rows))
     return 0

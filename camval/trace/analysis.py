@@ -21,11 +21,13 @@ __all__ = [
     "DistortionCurve",
     "FieldError",
     "RelativeIllumination",
+    "Spot",
     "distortion_curve",
     "full_field_rad",
     "pupil_irradiance",
     "reachable_field_rad",
     "relative_illumination",
+    "spot",
 ]
 
 
@@ -273,3 +275,90 @@ def relative_illumination(
         h, par.image_plane_z_mm - par.exit_pupil_z_mm
     )
     return RelativeIllumination(h, e / e[0], cos_t**4, e)
+
+
+@dataclass(frozen=True)
+class Spot:
+    """Where the light of one field lands, against its chief ray.
+
+    Attributes
+    ----------
+    field_deg : float
+    chief_height_mm : float
+        Real chief ray on the image plane (y; x is 0 by symmetry).
+    centroid_mm : tuple of float
+        ``(x, y)`` centroid of the spot on the image plane.
+    centroid_minus_chief_mm : float
+        ``centroid_y - chief_height``: how far a centroid-based calibration
+        target moves from the chief-ray mapping.
+    rms_radius_mm : float
+        RMS radius about the centroid.
+    rays : int
+        Rays that reached the image plane.
+    lateral_colour_mm : float
+        Chief-ray height at the F line (486.13 nm) minus the C line (656.27 nm).
+    """
+
+    field_deg: float
+    chief_height_mm: float
+    centroid_mm: tuple[float, float]
+    centroid_minus_chief_mm: float
+    rms_radius_mm: float
+    rays: int
+    lateral_colour_mm: float
+
+
+def spot(
+    p: Prescription,
+    field_deg: float,
+    *,
+    focus_mm: float | None = None,
+    f_number: float | None = None,
+    wavelength_nm: float | None = None,
+    samples: int = 201,
+) -> Spot:
+    """Spot centroid and RMS radius of a field point, and its lateral colour.
+
+    The pupil is filled by a ``samples x samples`` grid of equal-area points on the
+    paraxial entrance-pupil plane, around the real chief ray's crossing and wide
+    enough for the pupil's shift with field; the rays that pass every aperture
+    form the spot.
+    """
+    from camval.optics.glass import LAMBDA_C_NM, LAMBDA_F_NM
+    from camval.trace.chief import object_space_origin
+
+    par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number, wavelength_nm=wavelength_nm)
+    g = lens_geometry(p, par)
+    theta = np.array([math.radians(field_deg)])
+    chief = trace_chief_rays(g, par, theta)
+    if not chief.found[0]:
+        raise FieldError(f"{p.name}: no chief ray reaches the image plane at field {field_deg:g}°")
+    # chief-ray crossing of the entrance-pupil plane
+    o, d = chief.origin[0], chief.direction[0]
+    z_ep = par.entrance_pupil_z_mm
+    centre = o + d * (z_ep - o[2]) / d[2]
+    half = 0.75 * par.entrance_pupil.diameter_mm + abs(centre[1])
+    u = np.linspace(-half, half, samples)
+    px, py = np.meshgrid(u, u + centre[1], indexing="xy")
+    aim = np.stack([px, py, np.full_like(px, z_ep)], axis=-1).reshape(-1, 3)
+    origin, direction = object_space_origin(par, theta[0], aim, lead_mm=2.0 * par.total_track_mm)
+    r = trace_rays(
+        g, origin, direction, wavelength_nm=par.wavelength_nm, to_z_mm=par.image_plane_z_mm
+    )
+    hit = r.origin[r.alive]
+    if len(hit) == 0:
+        raise FieldError(f"{p.name}: no ray of field {field_deg:g}° reaches the image plane")
+    cx, cy = hit[:, 0].mean(), hit[:, 1].mean()
+    rms = math.sqrt(np.mean((hit[:, 0] - cx) ** 2 + (hit[:, 1] - cy) ** 2))
+    h_f = trace_chief_rays(g, par, theta, wavelength_nm=LAMBDA_F_NM).image_height_mm[0]
+    h_c = trace_chief_rays(g, par, theta, wavelength_nm=LAMBDA_C_NM).image_height_mm[0]
+    h = float(chief.image_height_mm[0])
+    return Spot(
+        field_deg=float(field_deg),
+        chief_height_mm=h,
+        centroid_mm=(float(cx), float(cy)),
+        centroid_minus_chief_mm=float(cy - h),
+        rms_radius_mm=rms,
+        rays=len(hit),
+        lateral_colour_mm=float(h_f - h_c),
+    )

@@ -19,7 +19,7 @@ import numpy as np
 from camval.optics.paraxial import ParaxialData
 from camval.trace.tracer import ALIVE, LensGeometry, TraceResult, trace_rays
 
-__all__ = ["ChiefRays", "max_chief_field_rad", "trace_chief_rays"]
+__all__ = ["ChiefRays", "max_chief_field_rad", "object_space_origin", "trace_chief_rays"]
 
 
 @dataclass(frozen=True)
@@ -166,3 +166,24 @@ def trace_chief_rays(
     field_ok = np.abs(_field_of(par, o, d) - theta) < 1e-9
     found = reachable & ok & field_ok & (image.status == ALIVE)
     return ChiefRays(theta, o, d, image, found)
+
+
+def object_space_origin(
+    par: ParaxialData, field_rad: float, aim: np.ndarray, *, lead_mm: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Object-space rays of one field through points ``aim`` (shape (R, 3)).
+
+    At infinity focus every ray has the field's direction ``(0, sin θ, cos θ)`` and
+    starts ``lead_mm`` before its aim point; at a finite focus the rays start at the
+    object point that the paraxial entrance pupil sees at θ.
+    """
+    if math.isinf(par.focus_mm):
+        d = np.broadcast_to(
+            np.array([0.0, math.sin(field_rad), math.cos(field_rad)]), aim.shape
+        ).copy()
+        return aim - lead_mm * d, d
+    distance = par.entrance_pupil_z_mm - par.object_z_mm
+    obj = np.array([0.0, -distance * math.tan(field_rad), par.object_z_mm])
+    d = aim - obj
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    return np.broadcast_to(obj, aim.shape).copy(), d

@@ -14,11 +14,12 @@ on numpy (the float64 reference) and on torch (CPU or CUDA, float32 or float64).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from camval.backend import get_ops
+import numpy as np
+
+from camval.backend import get_ops, to_numpy
 from camval.errors import CamvalError
 from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
@@ -71,9 +72,23 @@ class LensGeometry:
     stop_index: int
     prescription: Prescription
 
-    def indices(self, wavelength_nm: float) -> tuple[float, ...]:
-        """Index of each medium (object space first), N + 1 values."""
-        return tuple(float(n) for n in self.prescription.indices(wavelength_nm))
+    def indices(self, wavelength_nm: float | np.ndarray) -> tuple[Any, ...]:
+        """Index of each medium (object space first), N + 1 values.
+
+        Floats for a scalar wavelength; arrays of the wavelengths' shape for an
+        array (one wavelength per ray, for spectral tracing).
+        """
+        media = self.prescription.media()
+        if np.ndim(wavelength_nm) == 0:
+            return tuple(float(m.index(float(wavelength_nm))) for m in media)
+        lam = np.asarray(wavelength_nm, dtype=float)
+        return tuple(np.asarray(m.index(lam), dtype=float) for m in media)
+
+    @property
+    def same_medium(self) -> tuple[bool, ...]:
+        """True for surfaces with the same medium on both sides (a stop in air)."""
+        media = self.prescription.media()
+        return tuple(media[k] == media[k + 1] for k in range(len(media) - 1))
 
 
 def lens_geometry(prescription: Prescription, paraxial: ParaxialData | None = None) -> LensGeometry:
@@ -120,7 +135,7 @@ def trace_rays(
     origin: Any,
     direction: Any,
     *,
-    wavelength_nm: float,
+    wavelength_nm: float | Any,
     toward: Literal["film", "scene"] = "film",
     to_z_mm: float | None = None,
     first_surface: int | None = None,
@@ -138,8 +153,9 @@ def trace_rays(
         in image space (e.g. on the film) for ``toward="scene"``.
     direction : array of shape (..., 3)
         Unit directions, same shape.
-    wavelength_nm : float
-        Vacuum wavelength; the glasses' indices follow it.
+    wavelength_nm : float or array of shape (...)
+        Vacuum wavelength, one for all rays or one per ray; the glasses' indices
+        follow it (dispersion).
     toward : {"film", "scene"}
         ``"film"`` traces object side to image side (surface 1 first);
         ``"scene"`` traces from the film out of the front (last surface first).
@@ -162,9 +178,13 @@ def trace_rays(
         raise TraceError(
             f"origin {tuple(origin.shape)} and direction {tuple(direction.shape)} must both be (..., 3)"
         )
-    if not (wavelength_nm > 0 and math.isfinite(wavelength_nm)):
-        raise TraceError(f"wavelength must be > 0 nm, got {wavelength_nm}")
-    n_media = geometry.indices(wavelength_nm)
+    lam = np.asarray(to_numpy(wavelength_nm), dtype=float)
+    if not (np.all(lam > 0) and np.all(np.isfinite(lam))):
+        raise TraceError(f"wavelengths must be finite and > 0 nm, got {lam.min()} .. {lam.max()}")
+    n_media = geometry.indices(lam if lam.ndim else float(lam))
+    if lam.ndim:
+        n_media = tuple(ops.asarray(n, like=origin[..., 0]) for n in n_media)
+    same = geometry.same_medium
     count = len(geometry.vertex_z_mm)
     if toward == "film":
         first = 0 if first_surface is None else first_surface
@@ -187,29 +207,29 @@ def trace_rays(
         semi = geometry.semi_diameter_mm[k]
         n1, n2 = (n_media[k], n_media[k + 1]) if toward == "film" else (n_media[k + 1], n_media[k])
 
-        # Move to the vertex plane, then intersect the sphere c|p|^2 - 2 p_z = 0 by
-        # the root nearest that plane (the vertex cap), t = C / (-B - sign(B) sqrt(B^2 - c C))
-        pz = z - zk
+        # Move to the vertex plane (a ray with no axial component never gets there),
+        # then intersect the sphere c|p|^2 - 2 p_z = 0 by its root nearest that plane,
+        # the vertex cap: with p_z = 0, t = C / (-B - sign(B) sqrt(B^2 - c C)),
+        # B = c (x dx + y dy) - dz, C = c (x^2 + y^2): exact for c = 0, no cancellation
         has_dz = dz != 0
-        t0 = ops.where(has_dz, -pz / ops.where(has_dz, dz, 1.0), 0.0)
-        x, y, pz = x + t0 * dx, y + t0 * dy, pz + t0 * dz
+        t0 = (zk - z) / ops.where(has_dz, dz, 1.0)
+        x, y = x + t0 * dx, y + t0 * dy
         if c == 0.0:
             hit = has_dz
-            t = -pz / ops.where(has_dz, dz, 1.0)
+            zl = 0.0 * x
         else:
-            b = c * (x * dx + y * dy + pz * dz) - dz
-            cc = c * (x * x + y * y + pz * pz) - 2.0 * pz
+            b = c * (x * dx + y * dy) - dz
+            cc = c * (x * x + y * y)
             disc = b * b - c * cc
             den = -b - ops.copysign(ops.sqrt0(disc), b)
-            hit = (disc >= 0) & (den != 0)
-            t = cc / ops.where(hit, den, 1.0)
-        z = pz + zk
+            hit = has_dz & (disc >= 0) & (den != 0)
+            t = ops.where(hit, cc / ops.where(hit, den, 1.0), 0.0)
+            x, y, zl = x + t * dx, y + t * dy, t * dz
+        z = zl + zk
         newly = alive & ~hit
         status = ops.where(newly, MISSED, status)
         died_at = ops.where(newly, k, died_at)
         alive = alive & hit
-        t = ops.where(alive, t, 0.0)
-        x, y, z = x + t * dx, y + t * dy, z + t * dz
 
         # Clip by the clear aperture
         inside = x * x + y * y <= semi * semi
@@ -217,11 +237,11 @@ def trace_rays(
         status = ops.where(newly, CLIPPED, status)
         died_at = ops.where(newly, k, died_at)
         alive = alive & inside
-        if n1 == n2:
+        if same[k]:
             continue
 
         # Refract by Snell's law; the unit normal of the sphere is (c x, c y, c (z - zk) - 1)
-        nx, ny, nz = c * x, c * y, c * (z - zk) - 1.0
+        nx, ny, nz = c * x, c * y, c * zl - 1.0
         cosi = -(nx * dx + ny * dy + nz * dz)
         eta = n1 / n2
         k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)

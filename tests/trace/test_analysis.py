@@ -132,3 +132,64 @@ def test_cli_draw_writes_png(tmp_path, capsys):
 def test_cli_unreachable_field_is_exit_2(capsys):
     assert main(["lens", "distortion", "fisheye.10mm", "--max-field-deg", "95"]) == 2
     assert "no chief ray reaches" in capsys.readouterr().err
+
+
+def test_spot_on_axis_is_centred_and_stopping_down_shrinks_it():
+    from camval.trace.analysis import spot
+
+    p = load_lens("dgauss.50mm")
+    axis = spot(p, 0.0)
+    assert abs(axis.centroid_mm[0]) < 1e-12 and abs(axis.centroid_mm[1]) < 1e-12
+    wide, narrow = spot(p, 15.0), spot(p, 15.0, f_number=11.0)
+    assert narrow.rms_radius_mm < wide.rms_radius_mm / 3
+    # the centroid approaches the chief ray as the pupil shrinks (coma scales with aperture^2)
+    assert abs(narrow.centroid_minus_chief_mm) < abs(wide.centroid_minus_chief_mm) / 10
+
+
+def test_lateral_colour_vanishes_without_dispersion():
+    from dataclasses import replace
+
+    from camval.optics import Material
+    from camval.trace.analysis import spot
+
+    p = load_lens("dgauss.50mm")
+    flat = replace(
+        p,
+        surfaces=tuple(
+            replace(s, material=Material(s.material.n_d) if not s.material.is_air else s.material)
+            for s in p.surfaces
+        ),
+    )
+    assert spot(flat, 15.0).lateral_colour_mm == 0.0
+    assert abs(spot(p, 15.0).lateral_colour_mm) > 1e-3
+    # the cemented achromat corrects colour far better than the double-Gauss's assumed glasses
+    assert abs(spot(load_lens("achromat.100mm"), 2.0).lateral_colour_mm) < 2e-3
+
+
+def test_per_ray_wavelengths_equal_separate_traces():
+    p = load_lens("achromat.100mm")
+    par = paraxial_analysis(p)
+    g = lens_geometry(p, par)
+    lam = np.array([450.0, 550.0, 650.0, 800.0])
+    o = np.tile([0.0, 5.0, -5.0], (4, 1))
+    d = np.tile([0.0, 0.0, 1.0], (4, 1))
+    mixed = trace_rays(g, o, d, wavelength_nm=lam, to_z_mm=par.image_plane_z_mm)
+    for i, w in enumerate(lam):
+        one = trace_rays(
+            g, o[i : i + 1], d[i : i + 1], wavelength_nm=float(w), to_z_mm=par.image_plane_z_mm
+        )
+        assert np.array_equal(mixed.origin[i], one.origin[0])
+    # dispersion: the colours land at different heights on the image plane
+    assert np.ptp(mixed.origin[:, 1]) > 1e-4
+
+
+def test_cli_spot_json(capsys):
+    assert main(["lens", "spot", "dgauss.50mm", "--field-deg", "10", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert {
+        "chief_height_mm",
+        "centroid_mm",
+        "centroid_minus_chief_mm",
+        "rms_radius_mm",
+        "lateral_colour_mm",
+    } <= set(doc)

@@ -236,3 +236,80 @@ def test_numpy_against_torch_and_float32():
         to_z_mm=par.image_plane_z_mm,
     )
     assert n32.origin.dtype == np.float32
+
+
+@pytest.mark.parametrize("name", ["dgauss.50mm", "fisheye.10mm", "telephoto.250mm"])
+@pytest.mark.parametrize("toward", ["film", "scene"])
+def test_fused_kernel_matches_numpy(name, toward):
+    from camval.trace.fused import fused_available, trace_rays_fused
+
+    assert fused_available(), "numba is part of the test install ('.[torch,fast,dev]')"
+    _, par, g = geom(name)
+    rng = np.random.default_rng(7)
+    n = 4000
+    if toward == "film":
+        o = np.stack([rng.uniform(-8, 8, n), rng.uniform(-8, 8, n), np.full(n, -5.0)], -1)
+        sign = 1.0
+    else:
+        o = np.stack(
+            [rng.uniform(-8, 8, n), rng.uniform(-8, 8, n), np.full(n, par.image_plane_z_mm)], -1
+        )
+        sign = -1.0
+    th = rng.uniform(-0.4, 0.4, (n, 2))
+    d = np.stack([np.sin(th[:, 0]), np.sin(th[:, 1]), sign * np.ones(n)], -1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    to_z = par.image_plane_z_mm if toward == "film" else -10.0
+    ref = trace_rays(g, o, d, wavelength_nm=LAM, toward=toward, to_z_mm=to_z)
+    fast = trace_rays_fused(g, o, d, wavelength_nm=LAM, toward=toward, to_z_mm=to_z)
+    assert np.array_equal(fast.status, ref.status)
+    assert np.array_equal(fast.surface, ref.surface)
+    ok = ref.alive
+    assert 0 < ok.sum() < n  # some rays die, some live
+    assert np.max(np.abs(fast.origin[ok] - ref.origin[ok])) < 1e-12
+    assert np.max(np.abs(fast.direction[ok] - ref.direction[ok])) < 1e-12
+    assert np.isfinite(fast.origin).all()
+
+
+# float32 error bounds per lens, film -> scene, against float64: (position mm, direction)
+# Measured maxima on 20000 random rays (seed 0) were about a third of these; README lists them.
+FLOAT32_BOUNDS = {
+    "dgauss.50mm": (3e-5, 4e-6),
+    "telephoto.250mm": (4e-5, 3e-6),
+    "wide.22mm": (4e-5, 4e-6),
+    "fisheye.10mm": (1e-3, 7e-6),
+    "singlet.bk7": (5e-6, 1e-6),
+    "achromat.100mm": (1.2e-5, 2e-6),
+}
+
+
+@pytest.mark.parametrize("name", sorted(FLOAT32_BOUNDS))
+def test_float32_error_bounds(name):
+    _, par, g = geom(name)
+    rng = np.random.default_rng(0)
+    n = 20000
+    film = np.stack(
+        [rng.uniform(-10, 10, n), rng.uniform(-10, 10, n), np.full(n, par.image_plane_z_mm)], -1
+    )
+    rear = g.semi_diameter_mm[-1]
+    t = np.stack(
+        [rng.uniform(-rear, rear, n), rng.uniform(-rear, rear, n), np.full(n, g.vertex_z_mm[-1])],
+        -1,
+    )
+    d = t - film
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    a = trace_rays(g, film, d, wavelength_nm=LAM, toward="scene", to_z_mm=-10.0)
+    b = trace_rays(
+        g,
+        film.astype(np.float32),
+        d.astype(np.float32),
+        wavelength_nm=LAM,
+        toward="scene",
+        to_z_mm=-10.0,
+    )
+    assert b.origin.dtype == np.float32
+    ok = a.alive & b.alive
+    assert ok.sum() > 500
+    assert (a.alive != b.alive).sum() <= n * 1e-3  # rays at an aperture rim may flip
+    pos, direc = FLOAT32_BOUNDS[name]
+    assert np.abs(a.origin[ok] - b.origin[ok]).max() < pos
+    assert np.abs(a.direction[ok] - b.direction[ok]).max() < direc

@@ -1,0 +1,169 @@
+"""Pinhole, thin-lens and thick-lens models, all derived from the paraxial analysis.
+
+* Pinhole: projection through the entrance-pupil centre with the pinhole-equivalent
+  focal length ``f_eq`` (DESIGN.md), so that a calibrated camera's fx equals
+  ``f_eq / pitch``. No blur.
+* Thin lens: one plane at distance ``b`` in front of the image plane (``1/a + 1/b =
+  1/f``), an aperture disk of diameter ``EFL / N`` in it; rays through the disk
+  aim at the conjugate point of the film point (depth of field).
+* Thick lens: the same with the front and rear principal planes apart (Kolb,
+  Heidrich): a ray reaching the rear principal plane leaves the front one at the
+  same height.
+
+Radiometric weight of all three: the simplified law ``E / L = (π / 4) cos⁴θ / N_w²``,
+with N_w the working f-number (``f_number`` at infinity) and θ the angle of the
+film point seen from the centre of projection.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from camval.models.base import CameraRays, disk_sample
+from camval.optics.approx import thick_lens, thin_lens
+from camval.optics.paraxial import ParaxialData
+
+__all__ = ["PinholeModel", "ThickLensModel", "pinhole_model", "thick_lens_model", "thin_lens_model"]
+
+
+def _film_points(par: ParaxialData, film_xy_mm: np.ndarray) -> np.ndarray:
+    xy = np.asarray(film_xy_mm, dtype=float)
+    return np.concatenate([xy, np.full((*xy.shape[:-1], 1), par.image_plane_z_mm)], axis=-1)
+
+
+@dataclass(frozen=True)
+class PinholeModel:
+    """Perspective projection through the entrance pupil centre.
+
+    Attributes
+    ----------
+    name : str
+    image_plane_z_mm : float
+    centre_z_mm : float
+        Centre of projection (the paraxial entrance pupil), lens frame.
+    f_eq_mm : float
+        Pinhole-equivalent focal length at the focus.
+    working_f_number : float
+    """
+
+    name: str
+    image_plane_z_mm: float
+    centre_z_mm: float
+    f_eq_mm: float
+    working_f_number: float
+
+    def generate_rays(
+        self,
+        film_xy_mm: np.ndarray,
+        pupil_u: np.ndarray | None = None,
+        *,
+        wavelength_nm: float | None = None,
+    ) -> CameraRays:
+        """Rays through the centre; ``pupil_u`` is ignored (a pinhole has no aperture)."""
+        xy = np.asarray(film_xy_mm, dtype=float)
+        if pupil_u is not None:
+            xy = np.broadcast_to(xy, np.broadcast_shapes(xy.shape, np.shape(pupil_u)))
+        d = np.concatenate([-xy, np.full((*xy.shape[:-1], 1), -self.f_eq_mm)], axis=-1)
+        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        origin = np.broadcast_to(np.array([0.0, 0.0, self.centre_z_mm]), d.shape).copy()
+        cos_t = -d[..., 2]
+        weight = (math.pi / 4.0) * cos_t**4 / self.working_f_number**2
+        return CameraRays(origin, d, weight, np.ones(weight.shape, bool))
+
+
+def pinhole_model(par: ParaxialData) -> PinholeModel:
+    """Pinhole model of a lens at the focus and f-number of ``par``."""
+    return PinholeModel(
+        name="pinhole",
+        image_plane_z_mm=par.image_plane_z_mm,
+        centre_z_mm=par.entrance_pupil_z_mm,
+        f_eq_mm=par.f_eq_mm,
+        working_f_number=par.working_f_number,
+    )
+
+
+@dataclass(frozen=True)
+class ThickLensModel:
+    """Thin or thick lens: principal planes, focal length, aperture at the rear plane.
+
+    Attributes
+    ----------
+    name : {"thin", "thick"}
+    image_plane_z_mm : float
+    front_principal_z_mm, rear_principal_z_mm : float
+        H and H' in the lens frame (equal for the thin lens).
+    efl_mm, aperture_radius_mm, image_distance_mm, focus_a_mm : float
+        Focal length, aperture radius (``EFL / 2N``), ``b`` (H' to the image plane)
+        and ``a`` (object to H, ``inf`` at infinity).
+    working_f_number : float
+        ``b / (2 aperture_radius)``.
+    """
+
+    name: str
+    image_plane_z_mm: float
+    front_principal_z_mm: float
+    rear_principal_z_mm: float
+    efl_mm: float
+    aperture_radius_mm: float
+    image_distance_mm: float
+    focus_a_mm: float
+
+    @property
+    def working_f_number(self) -> float:
+        """Working f-number of the model."""
+        return self.image_distance_mm / (2.0 * self.aperture_radius_mm)
+
+    def generate_rays(
+        self, film_xy_mm: np.ndarray, pupil_u: np.ndarray, *, wavelength_nm: float | None = None
+    ) -> CameraRays:
+        """Rays from aperture samples toward the conjugate of each film point."""
+        xy = np.asarray(film_xy_mm, dtype=float)
+        u = np.asarray(pupil_u, dtype=float)
+        shape = np.broadcast_shapes(xy.shape, u.shape)
+        xy, u = np.broadcast_to(xy, shape), np.broadcast_to(u, shape)
+        ax, ay = disk_sample(u, self.aperture_radius_mm)
+        b = self.image_distance_mm
+        # chief direction: from the film point through H', continuing from H (nodal points)
+        chief = np.concatenate([-xy, np.full((*shape[:-1], 1), -b)], axis=-1)
+        if math.isinf(self.focus_a_mm):
+            d = chief
+        else:
+            # the conjugate point lies a / b times the film point's offset, on the far side
+            scale = self.focus_a_mm / b
+            target = np.concatenate(
+                [-xy * scale, np.full((*shape[:-1], 1), -self.focus_a_mm)], axis=-1
+            )
+            d = target - np.stack([ax, ay, np.zeros_like(ax)], axis=-1)
+        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        origin = np.stack([ax, ay, np.full_like(ax, self.front_principal_z_mm)], axis=-1)
+        cos_t = b / np.sqrt(b * b + np.sum(xy * xy, axis=-1))
+        weight = (math.pi / 4.0) * cos_t**4 / self.working_f_number**2
+        return CameraRays(origin, d, weight, np.ones(weight.shape, bool))
+
+
+def _from_approx(par: ParaxialData, thick: bool) -> ThickLensModel:
+    lens = thick_lens(par) if thick else thin_lens(par)
+    z_rear = par.image_plane_z_mm - lens.image_distance_mm
+    return ThickLensModel(
+        name="thick" if thick else "thin",
+        image_plane_z_mm=par.image_plane_z_mm,
+        front_principal_z_mm=z_rear - lens.hh_mm,
+        rear_principal_z_mm=z_rear,
+        efl_mm=lens.efl_mm,
+        aperture_radius_mm=lens.aperture_diameter_mm / 2.0,
+        image_distance_mm=lens.image_distance_mm,
+        focus_a_mm=lens.focus_a_mm,
+    )
+
+
+def thin_lens_model(par: ParaxialData) -> ThickLensModel:
+    """Thin-lens model (EFL and f-number from ``par``), focused as ``par``."""
+    return _from_approx(par, thick=False)
+
+
+def thick_lens_model(par: ParaxialData) -> ThickLensModel:
+    """Thick-lens model (EFL, principal planes, f-number from ``par``)."""
+    return _from_approx(par, thick=True)

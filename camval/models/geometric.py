@@ -1,0 +1,173 @@
+"""The geometric lens model (Kolb 1995): every ray traced through the prescription.
+
+Film samples are turned into rays toward the rear of the lens and traced out of the
+front with the real-ray tracer. The aperture samples are spread over precomputed
+exit-pupil bounds, as pbrt does: for a table of film radii, a coarse grid over the
+plane of the rear vertex finds the box through which rays pass; a film point uses
+the union of the boxes at the two radii around it, rotated to its azimuth. Each
+sample's weight is ``A cos⁴θ / Δz²`` (``A`` the box area, ``Δz`` film to rear
+plane, θ the ray's angle to the axis), so the mean over uniform samples is the
+pupil-integrated irradiance per unit radiance of DESIGN.md; dead rays weigh 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from camval.models.base import CameraRays
+from camval.optics.paraxial import ParaxialData
+from camval.optics.prescription import Prescription
+from camval.trace.tracer import LensGeometry, lens_geometry, trace_rays
+
+__all__ = ["GeometricModel", "exit_pupil_bounds", "geometric_model"]
+
+
+def exit_pupil_bounds(
+    g: LensGeometry,
+    par: ParaxialData,
+    radii_mm: np.ndarray,
+    *,
+    grid: int = 64,
+    wavelength_nm: float | None = None,
+) -> np.ndarray:
+    """Boxes on the rear-vertex plane through which rays from film points pass.
+
+    Parameters
+    ----------
+    radii_mm : ndarray of shape (R,)
+        Film points ``(r, 0)`` on the image plane.
+    grid : int
+        Coarse grid per axis over the rear element.
+
+    Returns
+    -------
+    ndarray of shape (R, 4)
+        ``(x0, x1, y0, y1)`` in mm, widened by one grid cell; all zero where no ray
+        passes.
+    """
+    lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
+    z_film, z_rear = par.image_plane_z_mm, g.vertex_z_mm[-1]
+    rear = g.semi_diameter_mm[-1] * 1.05
+    u = np.linspace(-rear, rear, grid)
+    gx, gy = np.meshgrid(u, u, indexing="xy")
+    cell = u[1] - u[0]
+    out = np.zeros((len(radii_mm), 4))
+    for i, r in enumerate(np.asarray(radii_mm, dtype=float)):
+        d = np.stack([gx - r, gy, np.full_like(gx, z_rear - z_film)], axis=-1)
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        o = np.broadcast_to(np.array([r, 0.0, z_film]), d.shape)
+        ok = trace_rays(g, o, d, wavelength_nm=lam, toward="scene").alive
+        if ok.any():
+            out[i] = (
+                gx[ok].min() - cell,
+                gx[ok].max() + cell,
+                gy[ok].min() - cell,
+                gy[ok].max() + cell,
+            )
+    return out
+
+
+@dataclass(frozen=True)
+class GeometricModel:
+    """Real-ray lens model with exit-pupil bounds.
+
+    Attributes
+    ----------
+    name : str
+        ``"geometric"``.
+    image_plane_z_mm : float
+    geometry : LensGeometry
+    paraxial : ParaxialData
+    radii_mm : ndarray of shape (R,)
+        Film radii of the bounds table.
+    bounds : ndarray of shape (R, 4)
+        From :func:`exit_pupil_bounds`.
+    """
+
+    name: str
+    image_plane_z_mm: float
+    geometry: LensGeometry
+    paraxial: ParaxialData
+    radii_mm: np.ndarray = field(repr=False)
+    bounds: np.ndarray = field(repr=False)
+
+    def _box(self, r: np.ndarray) -> np.ndarray:
+        """Union of the bounds at the two table radii around each film radius."""
+        i = np.clip(np.searchsorted(self.radii_mm, r) - 1, 0, len(self.radii_mm) - 2)
+        a, b = self.bounds[i], self.bounds[i + 1]
+        empty_a = (a[..., 1] <= a[..., 0])[..., None]
+        empty_b = (b[..., 1] <= b[..., 0])[..., None]
+        a = np.where(empty_a, b, a)
+        b = np.where(empty_b, a, b)
+        lo = np.minimum(a[..., [0, 2]], b[..., [0, 2]])
+        hi = np.maximum(a[..., [1, 3]], b[..., [1, 3]])
+        return np.stack([lo[..., 0], hi[..., 0], lo[..., 1], hi[..., 1]], axis=-1)
+
+    def generate_rays(
+        self,
+        film_xy_mm: np.ndarray,
+        pupil_u: np.ndarray,
+        *,
+        wavelength_nm: float | np.ndarray | None = None,
+    ) -> CameraRays:
+        """Trace film samples out of the front of the lens.
+
+        ``wavelength_nm`` may be one per sample (spectral rendering).
+        """
+        lam = self.paraxial.wavelength_nm if wavelength_nm is None else wavelength_nm
+        xy = np.asarray(film_xy_mm, dtype=float)
+        u = np.asarray(pupil_u, dtype=float)
+        shape = np.broadcast_shapes(xy.shape, u.shape)
+        xy, u = np.broadcast_to(xy, shape), np.broadcast_to(u, shape)
+        r = np.hypot(xy[..., 0], xy[..., 1])
+        if np.any(r > self.radii_mm[-1] * (1 + 1e-12)):
+            from camval.errors import CamvalError
+
+            raise CamvalError(
+                f"film point at radius {r.max():.4g} mm is beyond the model's bounds table "
+                f"({self.radii_mm[-1]:.4g} mm); build the model with a larger max_film_radius_mm"
+            )
+        box = self._box(r)
+        bx = box[..., 0] + u[..., 0] * (box[..., 1] - box[..., 0])
+        by = box[..., 2] + u[..., 1] * (box[..., 3] - box[..., 2])
+        area = (box[..., 1] - box[..., 0]) * (box[..., 3] - box[..., 2])
+        # rotate the box from the film point's azimuth 0 to its azimuth
+        c = np.where(r > 0, xy[..., 0] / np.where(r > 0, r, 1.0), 1.0)
+        s = np.where(r > 0, xy[..., 1] / np.where(r > 0, r, 1.0), 0.0)
+        px, py = c * bx - s * by, s * bx + c * by
+        z_film, z_rear = self.image_plane_z_mm, self.geometry.vertex_z_mm[-1]
+        dz = z_rear - z_film
+        d = np.stack([px - xy[..., 0], py - xy[..., 1], np.full_like(px, dz)], axis=-1)
+        d /= np.linalg.norm(d, axis=-1, keepdims=True)
+        o = np.concatenate([xy, np.full((*shape[:-1], 1), z_film)], axis=-1)
+        out = trace_rays(self.geometry, o, d, wavelength_nm=lam, toward="scene")
+        weight = np.where(out.alive & (area > 0), area * d[..., 2] ** 4 / dz**2, 0.0)
+        return CameraRays(out.origin, out.direction, weight, out.alive & (area > 0))
+
+
+def geometric_model(
+    p: Prescription,
+    par: ParaxialData,
+    *,
+    max_film_radius_mm: float,
+    table_radii: int = 64,
+    grid: int = 64,
+) -> GeometricModel:
+    """Geometric model at the focus and f-number of ``par``.
+
+    Parameters
+    ----------
+    max_film_radius_mm : float
+        Largest film radius the model will be asked for (the sensor's half diagonal).
+    table_radii, grid : int
+        Size of the exit-pupil bounds table and of its coarse grid.
+    """
+    g = lens_geometry(p, par)
+    radii = np.linspace(0.0, max_film_radius_mm, table_radii)
+    bounds = exit_pupil_bounds(g, par, radii, grid=grid)
+    if not math.isfinite(float(bounds.sum())):
+        raise ValueError("exit-pupil bounds are not finite")
+    return GeometricModel("geometric", par.image_plane_z_mm, g, par, radii, bounds)
