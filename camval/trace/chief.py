@@ -160,8 +160,9 @@ def trace_chief_rays(
         t = (par.object_z_mm - o[:, 2]) / np.where(d[:, 2] != 0, d[:, 2], 1.0)
         o = o + t[:, None] * d
     else:
-        lead = 2.0 * (par.total_track_mm + max(geometry.semi_diameter_mm))
-        o = o - lead * d
+        # start just in front of where the ray meets the first surface (the exit point
+        # of the stop-side trace): a far-away origin would cost precision near 90°
+        o = o - 1.0 * d
     image = trace_rays(geometry, o, d, wavelength_nm=lam, to_z_mm=par.image_plane_z_mm)
     field_ok = np.abs(_field_of(par, o, d) - theta) < 1e-9
     found = reachable & ok & field_ok & (image.status == ALIVE)

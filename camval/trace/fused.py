@@ -14,7 +14,7 @@ from typing import Literal
 
 import numpy as np
 
-from camval.trace.tracer import ALIVE, CLIPPED, MISSED, TIR, LensGeometry, TraceResult
+from camval.trace.tracer import _AHEAD_MM, ALIVE, CLIPPED, MISSED, TIR, LensGeometry, TraceResult
 
 __all__ = ["fused_available", "trace_rays_fused"]
 
@@ -40,21 +40,27 @@ def _kernel(
         for i in range(n):
             xi, yi, dxi, dyi, dzi = x[i], y[i], dx[i], dy[i], dz[i]
             alive = st[i] == ALIVE
-            # to the vertex plane, then the root nearest it (see tracer.py)
-            ok = dzi != 0.0
-            t0 = (zk - z[i]) / (dzi if ok else 1.0)
-            xi += t0 * dxi
-            yi += t0 * dyi
-            b = c * (xi * dxi + yi * dyi) - dzi
-            cc = c * (xi * xi + yi * yi)
-            disc = b * b - c * cc
-            ok = ok and disc >= 0.0
-            den = -b - math.copysign(math.sqrt(max(disc, 0.0)), b)
-            ok = ok and den != 0.0
-            t = cc / (den if den != 0.0 else 1.0)
+            # both roots in the stable form; the nearest ahead on the vertex cap
+            pz = z[i] - zk
+            if c == 0.0:
+                ok = dzi != 0.0
+                t = -pz / (dzi if ok else 1.0)
+                ok = ok and t >= -_AHEAD_MM
+            else:
+                b = c * (xi * dxi + yi * dyi + pz * dzi) - dzi
+                cc = c * (xi * xi + yi * yi + pz * pz) - 2.0 * pz
+                disc = b * b - c * cc
+                q = -b - math.copysign(math.sqrt(max(disc, 0.0)), b)
+                t1 = cc / (q if q != 0.0 else 1.0)
+                t2 = q / c
+                ok1 = disc >= 0.0 and q != 0.0 and t1 >= -_AHEAD_MM and c * (pz + t1 * dzi) < 1.0
+                ok2 = disc >= 0.0 and t2 >= -_AHEAD_MM and c * (pz + t2 * dzi) < 1.0
+                t = t1 if (ok1 and (not ok2 or t1 <= t2)) else t2
+                ok = ok1 or ok2
+            t = t if ok else 0.0
             xi += t * dxi
             yi += t * dyi
-            zl = t * dzi
+            zl = pz + t * dzi
             inside = xi * xi + yi * yi <= s2
             # Snell's law with the unit normal (c x, c y, c z - 1)
             nx, ny, nz = c * xi, c * yi, c * zl - 1.0

@@ -37,6 +37,7 @@ __all__ = [
 ]
 
 ALIVE, MISSED, CLIPPED, TIR = 0, 1, 2, 3
+_AHEAD_MM = 1e-9  # a root this far behind the ray still counts (rays start on surfaces)
 STATUS_NAMES = {
     ALIVE: "alive",
     MISSED: "missed",
@@ -207,24 +208,30 @@ def trace_rays(
         semi = geometry.semi_diameter_mm[k]
         n1, n2 = (n_media[k], n_media[k + 1]) if toward == "film" else (n_media[k + 1], n_media[k])
 
-        # Move to the vertex plane (a ray with no axial component never gets there),
-        # then intersect the sphere c|p|^2 - 2 p_z = 0 by its root nearest that plane,
-        # the vertex cap: with p_z = 0, t = C / (-B - sign(B) sqrt(B^2 - c C)),
-        # B = c (x dx + y dy) - dz, C = c (x^2 + y^2): exact for c = 0, no cancellation
-        has_dz = dz != 0
-        t0 = (zk - z) / ops.where(has_dz, dz, 1.0)
-        x, y = x + t0 * dx, y + t0 * dy
+        # Intersect the sphere c|p|^2 - 2 p_z = 0 (p from the vertex). Both roots in
+        # the stable form t1 = C / q, t2 = q / c with q = -B - sign(B) sqrt(B^2 - c C),
+        # B = c p.d - d_z, C = c |p|^2 - 2 p_z: exact for c = 0 and free of cancellation
+        # for huge radii. Keep the nearest root ahead of the ray on the vertex cap
+        # (c z < 1), the part of the sphere that is the lens surface.
+        pz = z - zk
         if c == 0.0:
-            hit = has_dz
-            zl = 0.0 * x
+            hit = dz != 0
+            t = -pz / ops.where(hit, dz, 1.0)
+            hit = hit & (t >= -_AHEAD_MM)
         else:
-            b = c * (x * dx + y * dy) - dz
-            cc = c * (x * x + y * y)
+            b = c * (x * dx + y * dy + pz * dz) - dz
+            cc = c * (x * x + y * y + pz * pz) - 2.0 * pz
             disc = b * b - c * cc
-            den = -b - ops.copysign(ops.sqrt0(disc), b)
-            hit = has_dz & (disc >= 0) & (den != 0)
-            t = ops.where(hit, cc / ops.where(hit, den, 1.0), 0.0)
-            x, y, zl = x + t * dx, y + t * dy, t * dz
+            q = -b - ops.copysign(ops.sqrt0(disc), b)
+            real = disc >= 0
+            t1 = cc / ops.where(q != 0, q, 1.0)
+            t2 = q / c
+            ok1 = real & (q != 0) & (t1 >= -_AHEAD_MM) & (c * (pz + t1 * dz) < 1.0)
+            ok2 = real & (t2 >= -_AHEAD_MM) & (c * (pz + t2 * dz) < 1.0)
+            t = ops.where(ok1 & (~ok2 | (t1 <= t2)), t1, t2)
+            hit = ok1 | ok2
+        t = ops.where(hit, t, 0.0)
+        x, y, zl = x + t * dx, y + t * dy, pz + t * dz
         z = zl + zk
         newly = alive & ~hit
         status = ops.where(newly, MISSED, status)

@@ -67,11 +67,12 @@ def brute_force_irradiance(g, par, h, n=700):
 @pytest.mark.parametrize("f_number", [None, 4.0])
 def test_relative_illumination_against_brute_force_grid(f_number):
     p = load_lens("dgauss.50mm")
-    ri = relative_illumination(p, heights=5, f_number=f_number, samples=160)
+    ri = relative_illumination(p, heights=5, f_number=f_number, samples=256)
     par = paraxial_analysis(p, f_number=f_number)
     g = lens_geometry(p, par)
-    brute = np.array([brute_force_irradiance(g, par, h) for h in ri.image_height_mm])
-    assert np.max(np.abs(ri.relative_illumination - brute / brute[0])) < 2e-3
+    brute = np.array([brute_force_irradiance(g, par, h, n=800) for h in ri.image_height_mm])
+    # the issue's figure: within 0.2 % of an independent pupil integration
+    assert np.max(np.abs(ri.relative_illumination / (brute / brute[0]) - 1)) < 2e-3
     # on the axis, E/L = pi/4 / N_w^2 approximately (exact for an aplanatic lens)
     assert ri.irradiance_per_radiance_sr[0] == pytest.approx(
         math.pi / (4 * par.working_f_number**2), rel=0.02
@@ -193,3 +194,45 @@ def test_cli_spot_json(capsys):
         "rms_radius_mm",
         "lateral_colour_mm",
     } <= set(doc)
+
+
+def beyond_90_lens():
+    """A toy fisheye whose front meniscus takes chief rays from beyond 90°."""
+    from camval.optics import Material, Prescription, Surface
+
+    return Prescription(
+        "beyond-90",
+        (
+            Surface(10.0, 1.5, Material(1.6, 60.0), 9.9),
+            Surface(3.5, 4.0, Material(1.0), 3.45),
+            Surface(math.inf, 0.5, Material(1.0), 0.6, is_stop=True),
+            Surface(14.0, 8.0, Material(1.8, 40.0), 9.0),
+            Surface(-14.0, 0.0, Material(1.0), 9.0),
+        ),
+    )
+
+
+def test_fields_at_and_beyond_90_degrees():
+    from camval.trace.chief import trace_chief_rays
+
+    p = beyond_90_lens()
+    field = np.array([0.0, 45.0, 89.9, 90.0, 92.0, 94.0])
+    c = distortion_curve(p, field_deg=field)
+    assert np.all(np.isfinite(c.image_height_mm))
+    assert np.all(np.isfinite(c.equidistant_distortion_pct))
+    # the rectilinear reference f tan(theta) does not exist at and beyond 90°
+    assert np.all(np.isnan(c.ideal_height_mm[field >= 90])) and np.all(
+        np.isfinite(c.ideal_height_mm[field < 90])
+    )
+    # the chief ray really comes from behind the first vertex plane, through the stop centre
+    par = paraxial_analysis(p)
+    rays = trace_chief_rays(lens_geometry(p, par), par, np.radians([92.0]))
+    assert rays.direction[0, 2] < 0
+    stop = trace_rays(
+        lens_geometry(p, par),
+        rays.origin,
+        rays.direction,
+        wavelength_nm=par.wavelength_nm,
+        last_surface=2,
+    )
+    assert abs(stop.origin[0, 1]) < 1e-9 and abs(stop.origin[0, 0]) < 1e-12
