@@ -12,7 +12,7 @@ from camval.models.approximate import (
     thin_lens_model,
 )
 from camval.models.base import CameraRays, LensModel, disk_sample
-from camval.models.geometric import GeometricModel, exit_pupil_bounds, geometric_model
+from camval.models.geometric import GeometricModel, geometric_model
 from camval.optics.paraxial import paraxial_analysis
 from camval.optics.prescription import Prescription
 
@@ -24,7 +24,6 @@ __all__ = [
     "PinholeModel",
     "ThickLensModel",
     "disk_sample",
-    "exit_pupil_bounds",
     "geometric_model",
     "make_model",
     "pinhole_model",

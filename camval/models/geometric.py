@@ -12,7 +12,6 @@ pupil-integrated irradiance per unit radiance of DESIGN.md; dead rays weigh 0.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -20,54 +19,10 @@ import numpy as np
 from camval.models.base import CameraRays
 from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
-from camval.trace.tracer import LensGeometry, lens_geometry, trace_rays
+from camval.trace.pupil import exit_pupil_bounds, rear_plane_rays, rear_plane_weight
+from camval.trace.tracer import LensGeometry, lens_geometry
 
-__all__ = ["GeometricModel", "exit_pupil_bounds", "geometric_model"]
-
-
-def exit_pupil_bounds(
-    g: LensGeometry,
-    par: ParaxialData,
-    radii_mm: np.ndarray,
-    *,
-    grid: int = 64,
-    wavelength_nm: float | None = None,
-) -> np.ndarray:
-    """Boxes on the rear-vertex plane through which rays from film points pass.
-
-    Parameters
-    ----------
-    radii_mm : ndarray of shape (R,)
-        Film points ``(r, 0)`` on the image plane.
-    grid : int
-        Coarse grid per axis over the rear element.
-
-    Returns
-    -------
-    ndarray of shape (R, 4)
-        ``(x0, x1, y0, y1)`` in mm, widened by one grid cell; all zero where no ray
-        passes.
-    """
-    lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
-    z_film, z_rear = par.image_plane_z_mm, g.vertex_z_mm[-1]
-    rear = g.semi_diameter_mm[-1] * 1.05
-    u = np.linspace(-rear, rear, grid)
-    gx, gy = np.meshgrid(u, u, indexing="xy")
-    cell = u[1] - u[0]
-    out = np.zeros((len(radii_mm), 4))
-    for i, r in enumerate(np.asarray(radii_mm, dtype=float)):
-        d = np.stack([gx - r, gy, np.full_like(gx, z_rear - z_film)], axis=-1)
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
-        o = np.broadcast_to(np.array([r, 0.0, z_film]), d.shape)
-        ok = trace_rays(g, o, d, wavelength_nm=lam, toward="scene").alive
-        if ok.any():
-            out[i] = (
-                gx[ok].min() - cell,
-                gx[ok].max() + cell,
-                gy[ok].min() - cell,
-                gy[ok].max() + cell,
-            )
-    return out
+__all__ = ["GeometricModel", "geometric_model"]
 
 
 @dataclass(frozen=True)
@@ -137,15 +92,11 @@ class GeometricModel:
         # rotate the box from the film point's azimuth 0 to its azimuth
         c = np.where(r > 0, xy[..., 0] / np.where(r > 0, r, 1.0), 1.0)
         s = np.where(r > 0, xy[..., 1] / np.where(r > 0, r, 1.0), 0.0)
-        px, py = c * bx - s * by, s * bx + c * by
-        z_film, z_rear = self.image_plane_z_mm, self.geometry.vertex_z_mm[-1]
-        dz = z_rear - z_film
-        d = np.stack([px - xy[..., 0], py - xy[..., 1], np.full_like(px, dz)], axis=-1)
-        d /= np.linalg.norm(d, axis=-1, keepdims=True)
-        o = np.concatenate([xy, np.full((*shape[:-1], 1), z_film)], axis=-1)
-        out = trace_rays(self.geometry, o, d, wavelength_nm=lam, toward="scene")
-        weight = np.where(out.alive & (area > 0), area * d[..., 2] ** 4 / dz**2, 0.0)
-        return CameraRays(out.origin, out.direction, weight, out.alive & (area > 0))
+        plane = np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
+        out, d = rear_plane_rays(self.geometry, self.paraxial, xy, plane, wavelength_nm=lam)
+        alive = out.alive & (area > 0)
+        weight = np.where(alive, rear_plane_weight(self.geometry, self.paraxial, area, d), 0.0)
+        return CameraRays(out.origin, out.direction, weight, alive)
 
 
 def geometric_model(
@@ -168,6 +119,4 @@ def geometric_model(
     g = lens_geometry(p, par)
     radii = np.linspace(0.0, max_film_radius_mm, table_radii)
     bounds = exit_pupil_bounds(g, par, radii, grid=grid)
-    if not math.isfinite(float(bounds.sum())):
-        raise ValueError("exit-pupil bounds are not finite")
     return GeometricModel("geometric", par.image_plane_z_mm, g, par, radii, bounds)

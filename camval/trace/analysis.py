@@ -15,6 +15,7 @@ from camval.errors import CamvalError
 from camval.optics.paraxial import ParaxialData, paraxial_analysis
 from camval.optics.prescription import Prescription
 from camval.trace.chief import max_chief_field_rad, trace_chief_rays
+from camval.trace.pupil import exit_pupil_bounds, rear_plane_rays, rear_plane_weight
 from camval.trace.tracer import LensGeometry, lens_geometry, trace_rays
 
 __all__ = [
@@ -172,46 +173,27 @@ def pupil_irradiance(
     Parameters
     ----------
     height_mm : ndarray of shape (H,)
-        Film points ``(0, h)`` on the image plane.
+        Film points at radius ``h`` on the image plane.
 
     Returns
     -------
     ndarray of shape (H,)
         ``E / L`` in steradians (projected solid angle of the effective pupil).
     """
-    lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
-    z_film = par.image_plane_z_mm
-    z_rear = g.vertex_z_mm[-1]
-    dz = z_film - z_rear
-    rear = g.semi_diameter_mm[-1] * 1.05
     rng = np.random.default_rng(seed)
-    out = np.zeros(len(height_mm))
-
-    def through(h: float, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o = np.broadcast_to(np.array([0.0, h, z_film]), (*px.shape, 3))
-        d = np.stack([px, py - h, np.full_like(px, -dz)], axis=-1)
-        norm = np.linalg.norm(d, axis=-1, keepdims=True)
-        d = d / norm
-        r = trace_rays(g, o, d, wavelength_nm=lam, toward="scene")
-        return r.alive, d[..., 2]
-
-    for i, h in enumerate(np.asarray(height_mm, dtype=float)):
-        # Bound the region of the rear plane that passes, on a coarse grid
-        u = np.linspace(-rear, rear, bounds_grid)
-        gx, gy = np.meshgrid(u, u, indexing="xy")
-        ok, _ = through(h, gx, gy)
-        if not ok.any():
+    heights = np.asarray(height_mm, dtype=float)
+    boxes = exit_pupil_bounds(g, par, heights, grid=bounds_grid, wavelength_nm=wavelength_nm)
+    out = np.zeros(len(heights))
+    for i, (h, (x0, x1, y0, y1)) in enumerate(zip(heights, boxes, strict=True)):
+        if x1 <= x0:
             continue
-        cell = u[1] - u[0]
-        x0, x1 = gx[ok].min() - cell, gx[ok].max() + cell
-        y0, y1 = gy[ok].min() - cell, gy[ok].max() + cell
-        # Jittered samples inside the bounds
+        # Jittered samples inside the box; film point (h, 0) (the lens is symmetric)
         j = (np.arange(samples)[None, :] + rng.random((samples, samples))) / samples
         k = (np.arange(samples)[:, None] + rng.random((samples, samples))) / samples
-        px, py = x0 + (x1 - x0) * j, y0 + (y1 - y0) * k
-        ok, cos_t = through(h, px, py)
-        area = (x1 - x0) * (y1 - y0)
-        out[i] = area * np.mean(np.where(ok, cos_t**4, 0.0)) / dz**2
+        plane = np.stack([x0 + (x1 - x0) * j, y0 + (y1 - y0) * k], axis=-1)
+        r, d = rear_plane_rays(g, par, np.array([h, 0.0]), plane, wavelength_nm=wavelength_nm)
+        w = rear_plane_weight(g, par, (x1 - x0) * (y1 - y0), d)
+        out[i] = np.mean(np.where(r.alive, w, 0.0))
     return out
 
 

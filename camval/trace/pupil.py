@@ -1,0 +1,95 @@
+"""Rays from film points through the plane of the rear vertex, and its pbrt-style bounds.
+
+Both the pupil-integration analysis and the geometric lens model parametrise the
+rays leaving a film point by where they cross the plane of the last vertex, so
+that ``E / L = ∫ cos⁴θ / Δz² dA`` over that plane (Δz from the film to it). This
+module holds that shared geometry.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camval.optics.paraxial import ParaxialData
+from camval.trace.tracer import LensGeometry, TraceResult, trace_rays
+
+__all__ = ["exit_pupil_bounds", "rear_plane_rays", "rear_plane_weight"]
+
+
+def rear_plane_rays(
+    g: LensGeometry,
+    par: ParaxialData,
+    film_xy_mm: np.ndarray,
+    plane_xy_mm: np.ndarray,
+    *,
+    wavelength_nm: float | np.ndarray | None = None,
+) -> tuple[TraceResult, np.ndarray]:
+    """Trace rays from film points toward points of the rear-vertex plane, out of the lens.
+
+    Parameters
+    ----------
+    film_xy_mm, plane_xy_mm : ndarray of shape (..., 2)
+        Points on the image plane and on the plane of the last vertex (broadcast).
+
+    Returns
+    -------
+    result : TraceResult
+        The rays after the first surface (toward the scene).
+    direction : ndarray of shape (..., 3)
+        The rays' unit directions leaving the film.
+    """
+    lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
+    film = np.asarray(film_xy_mm, dtype=float)
+    plane = np.asarray(plane_xy_mm, dtype=float)
+    film, plane = np.broadcast_arrays(film, plane)
+    dz = g.vertex_z_mm[-1] - par.image_plane_z_mm
+    d = np.concatenate([plane - film, np.full((*film.shape[:-1], 1), dz)], axis=-1)
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    o = np.concatenate([film, np.full((*film.shape[:-1], 1), par.image_plane_z_mm)], axis=-1)
+    return trace_rays(g, o, d, wavelength_nm=lam, toward="scene"), d
+
+
+def rear_plane_weight(
+    g: LensGeometry, par: ParaxialData, area_mm2: np.ndarray, direction: np.ndarray
+) -> np.ndarray:
+    """Return ``A cos⁴θ / Δz²``, the weight of uniform samples over an area ``A`` of the rear plane."""
+    dz = par.image_plane_z_mm - g.vertex_z_mm[-1]
+    return area_mm2 * direction[..., 2] ** 4 / dz**2
+
+
+def exit_pupil_bounds(
+    g: LensGeometry,
+    par: ParaxialData,
+    radii_mm: np.ndarray,
+    *,
+    grid: int = 64,
+    wavelength_nm: float | None = None,
+) -> np.ndarray:
+    """Boxes on the rear-vertex plane through which rays from film points ``(r, 0)`` pass.
+
+    A coarse ``grid x grid`` over the rear element (5 % margin) is traced for each
+    radius; the box of the grid points whose rays leave the front of the lens is
+    widened by one grid cell, as pbrt does.
+
+    Parameters
+    ----------
+    radii_mm : ndarray of shape (R,)
+
+    Returns
+    -------
+    ndarray of shape (R, 4)
+        ``(x0, x1, y0, y1)`` in mm; all zero where no ray passes.
+    """
+    rear = g.semi_diameter_mm[-1] * 1.05
+    u = np.linspace(-rear, rear, grid)
+    plane = np.stack(np.meshgrid(u, u, indexing="xy"), axis=-1)
+    cell = u[1] - u[0]
+    out = np.zeros((len(radii_mm), 4))
+    for i, r in enumerate(np.asarray(radii_mm, dtype=float)):
+        ok = rear_plane_rays(g, par, np.array([r, 0.0]), plane, wavelength_nm=wavelength_nm)[
+            0
+        ].alive
+        if ok.any():
+            px, py = plane[..., 0][ok], plane[..., 1][ok]
+            out[i] = (px.min() - cell, px.max() + cell, py.min() - cell, py.max() + cell)
+    return out
