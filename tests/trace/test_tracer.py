@@ -215,7 +215,10 @@ def test_numpy_against_torch_and_float32():
     assert isinstance(t64.origin, torch.Tensor) and t64.origin.dtype == torch.float64
     assert np.array_equal(t64.alive.numpy(), ref.alive)
     ok = ref.alive
-    assert np.max(np.abs(t64.origin.numpy()[ok] - ref.origin[ok])) < 1e-12
+    # torch's vectorised float64 kernels may round an operation one ulp differently
+    # from numpy (it depends on memory alignment); through 11 surfaces that reached
+    # 2.8e-11 mm in 1 of 10 runs of this test, usually 0. Parity bound: 1e-10 mm.
+    assert np.max(np.abs(t64.origin.numpy()[ok] - ref.origin[ok])) < 1e-10
     t32 = trace_rays(
         g,
         torch.from_numpy(o).float(),
