@@ -48,6 +48,7 @@ class GeometricModel:
     paraxial: ParaxialData
     radii_mm: np.ndarray = field(repr=False)
     bounds: np.ndarray = field(repr=False)
+    fused: bool = False
 
     def _box(self, r: np.ndarray) -> np.ndarray:
         """Union of the bounds at the two table radii around each film radius."""
@@ -93,7 +94,9 @@ class GeometricModel:
         c = np.where(r > 0, xy[..., 0] / np.where(r > 0, r, 1.0), 1.0)
         s = np.where(r > 0, xy[..., 1] / np.where(r > 0, r, 1.0), 0.0)
         plane = np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
-        out, d = rear_plane_rays(self.geometry, self.paraxial, xy, plane, wavelength_nm=lam)
+        out, d = rear_plane_rays(
+            self.geometry, self.paraxial, xy, plane, wavelength_nm=lam, fused=self.fused
+        )
         alive = out.alive & (area > 0)
         weight = np.where(alive, rear_plane_weight(self.geometry, self.paraxial, area, d), 0.0)
         return CameraRays(out.origin, out.direction, weight, alive)
@@ -106,6 +109,7 @@ def geometric_model(
     max_film_radius_mm: float,
     table_radii: int = 64,
     grid: int = 64,
+    fused: bool | None = None,
 ) -> GeometricModel:
     """Geometric model at the focus and f-number of ``par``.
 
@@ -115,8 +119,13 @@ def geometric_model(
         Largest film radius the model will be asked for (the sensor's half diagonal).
     table_radii, grid : int
         Size of the exit-pupil bounds table and of its coarse grid.
+    fused : bool, optional
+        Trace with the fused numba kernel (default: when numba is installed).
     """
+    from camval.trace.fused import fused_available
+
+    use_fused = fused_available() if fused is None else fused
     g = lens_geometry(p, par)
     radii = np.linspace(0.0, max_film_radius_mm, table_radii)
     bounds = exit_pupil_bounds(g, par, radii, grid=grid)
-    return GeometricModel("geometric", par.image_plane_z_mm, g, par, radii, bounds)
+    return GeometricModel("geometric", par.image_plane_z_mm, g, par, radii, bounds, use_fused)

@@ -23,6 +23,7 @@ def rear_plane_rays(
     plane_xy_mm: np.ndarray,
     *,
     wavelength_nm: float | np.ndarray | None = None,
+    fused: bool = False,
 ) -> tuple[TraceResult, np.ndarray]:
     """Trace rays from film points toward points of the rear-vertex plane, out of the lens.
 
@@ -46,6 +47,10 @@ def rear_plane_rays(
     d = np.concatenate([plane - film, np.full((*film.shape[:-1], 1), dz)], axis=-1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     o = np.concatenate([film, np.full((*film.shape[:-1], 1), par.image_plane_z_mm)], axis=-1)
+    if fused and np.ndim(lam) == 0:
+        from camval.trace.fused import trace_rays_fused
+
+        return trace_rays_fused(g, o, d, wavelength_nm=float(lam), toward="scene"), d
     return trace_rays(g, o, d, wavelength_nm=lam, toward="scene"), d
 
 

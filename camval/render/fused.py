@@ -1,0 +1,226 @@
+"""Fused render kernels (numba), rows in parallel.
+
+Sample, generate the ray, trace it, look the target up and accumulate, all in one
+compiled loop.
+
+They compute exactly what the numpy path of :mod:`camval.render.renderer` computes
+(same samples, same model formulas, the same tracer arithmetic) for the targets
+that have a closed-form radiance here (checkerboard and flat field); a test holds
+the two paths together. Other targets use the numpy path.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["fused_render_available", "render_kernel"]
+
+try:
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+PINHOLE, THICK, GEOMETRIC = 0, 1, 2
+FLAT, CHECKER = 0, 1
+
+
+def fused_render_available() -> bool:
+    """Return True when numba is installed."""
+    return numba is not None
+
+
+def _kernel(  # pragma: no cover - compiled
+    out,
+    pattern,
+    shifts,
+    cu,
+    cv,
+    pitch,
+    model,
+    mp,
+    radii,
+    bounds,
+    zs,
+    cs,
+    semis,
+    etas,
+    skip,
+    target,
+    tp,
+    rot,
+    trans,
+    z_ep,
+):
+    h, w = out.shape
+    spp = pattern.shape[0]
+    nsurf = zs.shape[0]
+    nrad = radii.shape[0]
+    for j in numba.prange(h):
+        for i in range(w):
+            acc = 0.0
+            for k in range(spp):
+                s0 = (pattern[k, 0] + shifts[j, i, 0]) % 1.0
+                s1 = (pattern[k, 1] + shifts[j, i, 1]) % 1.0
+                s2 = (pattern[k, 2] + shifts[j, i, 2]) % 1.0
+                s3 = (pattern[k, 3] + shifts[j, i, 3]) % 1.0
+                fx = (cu - (i + s0 - 0.5)) * pitch
+                fy = ((j + s1 - 0.5) - cv) * pitch
+                wgt = 0.0
+                ox = oy = oz = 0.0
+                dx = dy = 0.0
+                dz = -1.0
+                if model == PINHOLE:
+                    # mp: z_centre, f_eq, N_w
+                    n = math.sqrt(fx * fx + fy * fy + mp[1] * mp[1])
+                    dx, dy, dz = -fx / n, -fy / n, -mp[1] / n
+                    ox, oy, oz = 0.0, 0.0, mp[0]
+                    wgt = (math.pi / 4.0) * dz**4 / (mp[2] * mp[2])
+                elif model == THICK:
+                    # mp: z_H, aperture radius, b, a (inf allowed), N_w
+                    a2 = 2.0 * s2 - 1.0
+                    b2 = 2.0 * s3 - 1.0
+                    if a2 == 0.0 and b2 == 0.0:
+                        rr, phi = 0.0, 0.0
+                    elif abs(a2) > abs(b2):
+                        rr, phi = a2, (math.pi / 4) * (b2 / a2)
+                    else:
+                        rr, phi = b2, (math.pi / 2) - (math.pi / 4) * (a2 / b2)
+                    ax = mp[1] * rr * math.cos(phi)
+                    ay = mp[1] * rr * math.sin(phi)
+                    b = mp[2]
+                    if math.isinf(mp[3]):
+                        tx, ty, tz = -fx, -fy, -b
+                    else:
+                        sc = mp[3] / b
+                        tx, ty, tz = -fx * sc - ax, -fy * sc - ay, -mp[3]
+                    n = math.sqrt(tx * tx + ty * ty + tz * tz)
+                    dx, dy, dz = tx / n, ty / n, tz / n
+                    ox, oy, oz = ax, ay, mp[0]
+                    ct = b / math.sqrt(b * b + fx * fx + fy * fy)
+                    wgt = (math.pi / 4.0) * ct**4 / (mp[4] * mp[4])
+                else:
+                    # mp: z_film, z_rear
+                    r = math.sqrt(fx * fx + fy * fy)
+                    q = np.searchsorted(radii, r) - 1
+                    q = min(max(q, 0), nrad - 2)
+                    x0a, x1a, y0a, y1a = bounds[q, 0], bounds[q, 1], bounds[q, 2], bounds[q, 3]
+                    x0b, x1b, y0b, y1b = (
+                        bounds[q + 1, 0],
+                        bounds[q + 1, 1],
+                        bounds[q + 1, 2],
+                        bounds[q + 1, 3],
+                    )
+                    if x1a <= x0a:
+                        x0a, x1a, y0a, y1a = x0b, x1b, y0b, y1b
+                    if x1b <= x0b:
+                        x0b, x1b, y0b, y1b = x0a, x1a, y0a, y1a
+                    x0, x1 = min(x0a, x0b), max(x1a, x1b)
+                    y0, y1 = min(y0a, y0b), max(y1a, y1b)
+                    area = (x1 - x0) * (y1 - y0)
+                    bx = x0 + s2 * (x1 - x0)
+                    by = y0 + s3 * (y1 - y0)
+                    if r > 0:
+                        c, s = fx / r, fy / r
+                    else:
+                        c, s = 1.0, 0.0
+                    px, py = c * bx - s * by, s * bx + c * by
+                    ddz = mp[1] - mp[0]
+                    tx, ty = px - fx, py - fy
+                    n = math.sqrt(tx * tx + ty * ty + ddz * ddz)
+                    x, y, z = fx, fy, mp[0]
+                    dx, dy, dz = tx / n, ty / n, ddz / n
+                    cos_t = dz
+                    alive = area > 0
+                    for kk in range(nsurf):
+                        if not alive:
+                            break
+                        zk, cc_, semi, eta = zs[kk], cs[kk], semis[kk], etas[kk]
+                        pz = z - zk
+                        if cc_ == 0.0:
+                            ok = dz != 0.0
+                            t = -pz / (dz if ok else 1.0)
+                            ok = ok and t >= -1e-9
+                        else:
+                            bq = cc_ * (x * dx + y * dy + pz * dz) - dz
+                            cq = cc_ * (x * x + y * y + pz * pz) - 2.0 * pz
+                            disc = bq * bq - cc_ * cq
+                            qq = -bq - math.copysign(math.sqrt(max(disc, 0.0)), bq)
+                            t1 = cq / (qq if qq != 0.0 else 1.0)
+                            t2 = qq / cc_
+                            ok1 = (
+                                disc >= 0.0
+                                and qq != 0.0
+                                and t1 >= -1e-9
+                                and cc_ * (pz + t1 * dz) < 1.0
+                            )
+                            ok2 = disc >= 0.0 and t2 >= -1e-9 and cc_ * (pz + t2 * dz) < 1.0
+                            t = t1 if (ok1 and (not ok2 or t1 <= t2)) else t2
+                            ok = ok1 or ok2
+                        if not ok:
+                            alive = False
+                            break
+                        x += t * dx
+                        y += t * dy
+                        zl = pz + t * dz
+                        z = zl + zk
+                        if x * x + y * y > semi * semi:
+                            alive = False
+                            break
+                        if skip[kk]:
+                            continue
+                        nx, ny, nz = cc_ * x, cc_ * y, cc_ * zl - 1.0
+                        cosi = -(nx * dx + ny * dy + nz * dz)
+                        k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
+                        if k2 < 0.0:
+                            alive = False
+                            break
+                        g = eta * cosi - math.copysign(math.sqrt(k2), cosi)
+                        dx = eta * dx + g * nx
+                        dy = eta * dy + g * ny
+                        dz = eta * dz + g * nz
+                    if alive:
+                        wgt = area * cos_t**4 / (ddz * ddz)
+                        ox, oy, oz = x, y, z
+                if wgt == 0.0:
+                    continue
+                # to the camera frame
+                cox, coy, coz = ox, -oy, z_ep - oz
+                cdx, cdy, cdz = dx, -dy, -dz
+                if target == FLAT:
+                    lum = tp[0]
+                    if tp[1] > -2.0 and cdz >= tp[1]:
+                        lum = 0.0
+                else:
+                    # tp: white radiance, cols, rows, square, margin, refl black, white, background
+                    nxn, nyn, nzn = rot[0, 2], rot[1, 2], rot[2, 2]
+                    den = cdx * nxn + cdy * nyn + cdz * nzn
+                    lum = tp[0] * tp[7]
+                    if den != 0.0:
+                        sdist = (
+                            (trans[0] - cox) * nxn + (trans[1] - coy) * nyn + (trans[2] - coz) * nzn
+                        ) / den
+                        if sdist > 0:
+                            qx = cox + sdist * cdx - trans[0]
+                            qy = coy + sdist * cdy - trans[1]
+                            qz = coz + sdist * cdz - trans[2]
+                            bxx = qx * rot[0, 0] + qy * rot[1, 0] + qz * rot[2, 0]
+                            byy = qx * rot[0, 1] + qy * rot[1, 1] + qz * rot[2, 1]
+                            sq = tp[3]
+                            ii = math.floor(bxx / sq)
+                            jj = math.floor(byy / sq)
+                            cols, rows, m = tp[1], tp[2], tp[4]
+                            if -sq - m <= bxx <= cols * sq + m and -sq - m <= byy <= rows * sq + m:
+                                inside = -1 <= ii <= cols - 1 and -1 <= jj <= rows - 1
+                                if inside and (ii + jj) % 2 == 0:
+                                    lum = tp[0] * tp[5]
+                                else:
+                                    lum = tp[0] * tp[6]
+                acc += wgt * lum
+            out[j, i] = acc / spp
+
+
+render_kernel = (
+    None if numba is None else numba.njit(parallel=True, cache=True, error_model="numpy")(_kernel)
+)

@@ -1,0 +1,147 @@
+"""Where scene points image, by each lens model: the truth a calibration is held to.
+
+For the geometric model, two positions per point: the real chief ray (through the
+centre of the stop) and the centroid of the point-spread function (rays from the
+point over the whole entrance pupil, weighted by the Lambertian emission toward
+each and the solid angle it subtends). The approximate models image points exactly
+as their ray generators do.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from camval.models.approximate import PinholeModel, ThickLensModel
+from camval.models.geometric import GeometricModel
+from camval.trace.chief import _from_stop
+from camval.trace.tracer import LensGeometry, trace_rays
+
+__all__ = ["image_points"]
+
+
+def _chief_to_points(
+    g: LensGeometry, par, rho: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Object-space chief rays (meridional plane) through points (0, rho, z)."""
+    lam = par.wavelength_nm
+
+    def height(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        o, d, ok = _from_stop(g, par, phi, lam)
+        t = (z - o[:, 2]) / np.where(d[:, 2] != 0, d[:, 2], 1.0)
+        return o[:, 1] + t * d[:, 1] - rho, o, d, ok
+
+    # start from the paraxial slope through the entrance pupil and iterate (secant)
+    theta = np.arctan2(rho, par.entrance_pupil_z_mm - z)
+    phi_tab = np.linspace(-math.radians(89.0), math.radians(89.0), 2049)
+    o, d, ok = _from_stop(g, par, phi_tab, lam)
+    th_tab = np.arctan2(d[:, 1], d[:, 2])
+    good = ok & np.isfinite(th_tab)
+    order = np.argsort(th_tab[good])
+    phi = np.interp(theta, th_tab[good][order], phi_tab[good][order])
+    f0, *_ = height(phi)
+    phi1 = phi + 1e-6
+    for _ in range(30):
+        f1, o, d, ok = height(phi1)
+        slope = (f1 - f0) / np.where(phi1 != phi, phi1 - phi, 1.0)
+        nxt = np.where(slope != 0, phi1 - f1 / np.where(slope != 0, slope, 1.0), phi1)
+        phi, f0, phi1 = phi1, f1, nxt
+        if np.all(np.abs(f1) < 1e-10):
+            break
+    f1, o, d, ok = height(phi1)
+    return o, d, ok & (np.abs(f1) < 1e-8)
+
+
+def _meridional(points_lens: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    rho = np.hypot(points_lens[:, 0], points_lens[:, 1])
+    c = np.where(rho > 0, points_lens[:, 1] / np.where(rho > 0, rho, 1.0), 1.0)
+    s = np.where(rho > 0, points_lens[:, 0] / np.where(rho > 0, rho, 1.0), 0.0)
+    return rho, points_lens[:, 2], c, s
+
+
+def _unrotate(y_merid: np.ndarray, x_merid: np.ndarray, c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Meridional-plane film coordinates back to the point's azimuth (lens frame)."""
+    return np.stack([x_merid * c + y_merid * s, -x_merid * s + y_merid * c], axis=-1)
+
+
+def image_points(
+    model: PinholeModel | ThickLensModel | GeometricModel,
+    points_lens: np.ndarray,
+    *,
+    normals_lens: np.ndarray | None = None,
+    pupil_grid: int = 41,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Film positions of scene points.
+
+    Parameters
+    ----------
+    model : lens model
+    points_lens : ndarray of shape (N, 3)
+        Scene points, lens frame, mm.
+    normals_lens : ndarray of shape (N, 3), optional
+        Surface normals at the points (Lambertian emission), lens frame.
+    pupil_grid : int
+        Samples per axis over the entrance pupil for the PSF centroid.
+
+    Returns
+    -------
+    chief_mm : ndarray of shape (N, 2)
+        Film point of the chief ray (NaN where none reaches the film).
+    centroid_mm : ndarray of shape (N, 2)
+        PSF centroid (equal to the chief point for the approximate models).
+    found : ndarray of bool, shape (N,)
+    """
+    pts = np.asarray(points_lens, dtype=float)
+    if isinstance(model, PinholeModel):
+        v = pts - np.array([0.0, 0.0, model.centre_z_mm])
+        # the film point whose ray (-x, -y, -f_eq) points at the scene point
+        xy = model.f_eq_mm * v[:, :2] / v[:, 2:3]
+        return xy, xy, v[:, 2] < 0
+    if isinstance(model, ThickLensModel):
+        a = model.front_principal_z_mm - pts[:, 2]
+        xy = -pts[:, :2] * (model.image_distance_mm / a)[:, None]
+        return xy, xy, a > 0
+    g, par = model.geometry, model.paraxial
+    rho, z, c, s = _meridional(pts)
+    o, _, ok = _chief_to_points(g, par, rho, z)
+    start = np.stack([np.zeros_like(rho), rho, z], axis=-1)
+    d_chief = o - start
+    d_chief /= np.linalg.norm(d_chief, axis=-1, keepdims=True)
+    img = trace_rays(
+        g, start, d_chief, wavelength_nm=par.wavelength_nm, to_z_mm=par.image_plane_z_mm
+    )
+    found = ok & img.alive
+    chief = _unrotate(img.origin[:, 1], img.origin[:, 0], c, s)
+    # PSF centroid: rays from each point to a grid over the entrance-pupil plane
+    z_ep = par.entrance_pupil_z_mm
+    cross = start + d_chief * ((z_ep - z) / d_chief[:, 2])[:, None]
+    half = 0.75 * par.entrance_pupil.diameter_mm
+    u = np.linspace(-half, half, pupil_grid)
+    gx, gy = np.meshgrid(u, u, indexing="xy")
+    aim = np.stack([gx.ravel(), gy.ravel()], axis=-1)  # (G, 2)
+    target = np.concatenate(
+        [
+            aim[None, :, :] + np.stack([cross[:, 0], cross[:, 1]], -1)[:, None, :],
+            np.full((len(pts), len(aim), 1), z_ep),
+        ],
+        axis=-1,
+    )
+    dirs = target - start[:, None, :]
+    r2 = np.sum(dirs * dirs, axis=-1)
+    dirs /= np.sqrt(r2)[..., None]
+    weight = np.abs(dirs[..., 2]) / r2
+    if normals_lens is not None:
+        n = np.asarray(normals_lens, dtype=float)
+        n_m = np.stack([n[:, 0] * c - n[:, 1] * s, n[:, 0] * s + n[:, 1] * c, n[:, 2]], axis=-1)
+        weight = weight * np.abs(np.sum(dirs * n_m[:, None, :], axis=-1))
+    o_all = np.broadcast_to(start[:, None, :], dirs.shape)
+    r = trace_rays(g, o_all, dirs, wavelength_nm=par.wavelength_nm, to_z_mm=par.image_plane_z_mm)
+    w = np.where(r.alive, weight, 0.0)
+    total = w.sum(axis=1)
+    cy = np.sum(w * r.origin[..., 1], axis=1) / np.where(total > 0, total, 1.0)
+    cx = np.sum(w * r.origin[..., 0], axis=1) / np.where(total > 0, total, 1.0)
+    centroid = _unrotate(cy, cx, c, s)
+    found = found & (total > 0)
+    nan = np.full_like(chief, np.nan)
+    return np.where(found[:, None], chief, nan), np.where(found[:, None], centroid, nan), found
