@@ -16,6 +16,7 @@ at full well, and quantises to DN above the black level.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -50,12 +51,13 @@ def simple_transmittance(p: Prescription, per_surface: float = 0.95) -> float:
 
 
 def fresnel_normal_transmittance(p: Prescription, wavelength_nm: float) -> float:
-    """Product of the Fresnel transmittances ``1 - ((n1 - n2) / (n1 + n2))²`` at normal
-    incidence over every surface (uncoated).
+    """Return the uncoated Fresnel transmittance of the lens at normal incidence.
+
+    The product of ``1 - ((n1 - n2) / (n1 + n2))²`` over every surface.
     """
     n = p.indices(wavelength_nm)
     t = 1.0
-    for a, b in zip(n[:-1], n[1:], strict=True):
+    for a, b in itertools.pairwise(n):
         t *= 1.0 - ((a - b) / (a + b)) ** 2
     return float(t)
 
@@ -133,7 +135,7 @@ class ExposureSettings:
     shutter: LeafShutter | FocalPlaneShutter | None = None
 
     def tau(self, p: Prescription, wavelength_nm: float) -> float:
-        """The transmittance τ of the lens."""
+        """Return the transmittance τ of the lens."""
         if isinstance(self.transmittance, int | float):
             if not 0 < self.transmittance <= 1:
                 raise CamvalError(f"transmittance must be in (0, 1], got {self.transmittance}")

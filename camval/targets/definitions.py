@@ -255,7 +255,7 @@ _TUPLES = {"inner_corners", "squares", "grid"}
 
 
 def list_targets() -> list[Path]:
-    """The shipped target definitions."""
+    """Return the shipped target definitions."""
     return sorted(data_dir("synthetic_targets").glob("*.toml"))
 
 

@@ -1,6 +1,7 @@
-"""Board poses: explicit lists in files, or a seeded generator that follows good
-calibration practice (distances around the focus, tilts up to 45°, views that
-reach the corners of the frame).
+"""Board poses: explicit lists in files, or a seeded generator.
+
+The generator follows good calibration practice: distances around the focus, tilts
+up to 45°, views that reach the corners of the frame.
 
 A pose is ``T_cam_board`` (4 x 4): ``p_cam = R p_board + t`` with the camera frame
 of OpenCV (x right, y down, z forward toward the scene, mm), its origin at the
@@ -69,9 +70,10 @@ def _pose(r: np.ndarray, t: np.ndarray) -> Pose:
 
 
 def load_poses(path: str | Path) -> list[Pose]:
-    """Read a poses file: ``[[view]]`` tables with ``rotation_deg = [rx, ry, rz]``
-    (``R = Rz Ry Rx``) and ``translation_mm = [x, y, z]`` (the board origin in the
-    camera frame).
+    """Read a poses file.
+
+    ``[[view]]`` tables with ``rotation_deg = [rx, ry, rz]`` (``R = Rz Ry Rx``) and
+    ``translation_mm = [x, y, z]`` (the board origin in the camera frame).
     """
     path = Path(path)
     try:
