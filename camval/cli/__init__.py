@@ -17,7 +17,7 @@ __all__ = ["build_parser", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser with every subcommand registered."""
-    from camval.cli import lens
+    from camval.cli import lens, render
 
     parser = argparse.ArgumentParser(
         prog="camval",
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     lens.register(sub)
+    render.register(sub)
     return parser
 
 

@@ -116,8 +116,12 @@ class ExposureSettings:
 
     Attributes
     ----------
-    exposure_time_s : float
-        Used unless a shutter model is given.
+    exposure_time_s : float or None
+        Used unless a shutter model is given. None: automatic, so that the
+        brightest 1 % of the image reaches ``auto_level`` of saturation.
+    auto_level : float
+        Target signal of the automatic exposure, a fraction of saturation (the
+        full well, or the white level if the ADC clips first).
     transmittance : {"simple", "fresnel"} or float
         ``"simple"``: 0.95 per glass-air surface; ``"fresnel"``: uncoated Fresnel
         at normal incidence; a number: that τ.
@@ -128,7 +132,8 @@ class ExposureSettings:
     shutter : LeafShutter or FocalPlaneShutter or None
     """
 
-    exposure_time_s: float = 0.01
+    exposure_time_s: float | None = None
+    auto_level: float = 0.7
     transmittance: str | float = "simple"
     flare_fraction: float = 0.0
     flare_irradiance_W_m2: float = 0.0
@@ -156,8 +161,27 @@ class ExposureSettings:
         elif isinstance(self.shutter, FocalPlaneShutter):
             t = self.shutter.row_exposure_s(rows)
         else:
+            if self.exposure_time_s is None:
+                raise CamvalError("automatic exposure time not resolved; call resolve_auto() first")
             t = np.full(rows, self.exposure_time_s)
         return t[:, None]
+
+    def resolve_auto(
+        self, irradiance_W_m2: np.ndarray, sensor: SensorModel, *, tau: float, wavelength_nm: float
+    ) -> ExposureSettings:
+        """Return settings with the automatic exposure time fixed for this image."""
+        if self.exposure_time_s is not None or self.shutter is not None:
+            return self
+        from dataclasses import replace
+
+        bright = float(np.percentile(irradiance_W_m2, 99.0))
+        if not bright > 0:
+            raise CamvalError("the image is black: no automatic exposure possible")
+        area_m2 = (sensor.pixel_pitch_mm * 1e-3) ** 2
+        e_per_s = (
+            (tau * bright) * area_m2 * photons_per_joule(wavelength_nm) * sensor.quantum_efficiency
+        )
+        return replace(self, exposure_time_s=self.auto_level * sensor.saturation_e / e_per_s)
 
 
 def _mosaic_gain(sensor: SensorModel) -> np.ndarray:

@@ -95,6 +95,13 @@ class SensorModel:
         return 2**self.bit_depth - 1
 
     @property
+    def saturation_e(self) -> float:
+        """Signal at which the pixel saturates: the full well or the ADC's white level."""
+        return min(
+            self.full_well_e, (self.white_level_dn - self.black_level_dn) * self.gain_e_per_dn
+        )
+
+    @property
     def principal_point_px(self) -> tuple[float, float]:
         """Where the optical axis meets the sensor: the centre, pixel centres at integers."""
         return ((self.width_px - 1) / 2.0, (self.height_px - 1) / 2.0)

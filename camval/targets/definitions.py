@@ -256,7 +256,9 @@ _TUPLES = {"inner_corners", "squares", "grid"}
 
 def list_targets() -> list[Path]:
     """Return the shipped target definitions."""
-    return sorted(data_dir("synthetic_targets").glob("*.toml"))
+    return sorted(
+        p for p in data_dir("synthetic_targets").glob("*.toml") if not p.name.startswith("poses")
+    )
 
 
 def load_target(target: str | Path) -> Target:

@@ -1,0 +1,271 @@
+"""Render a calibration set: board views (and flat fields) with their truth file.
+
+The API behind ``camval render``: choose the lens model, place the board, render
+each view, expose it on the sensor, and record the truth that calibration is
+compared with (``truth.json``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camval.models import ModelName, make_model
+from camval.optics.paraxial import ParaxialData, paraxial_analysis
+from camval.optics.prescription import Prescription
+from camval.render.frames import lens_from_cam, pixel_from_film
+from camval.render.io import FORMATS, write_image, write_json
+from camval.render.renderer import RenderError, film_irradiance
+from camval.render.truth import image_points
+from camval.sensor.exposure import ExposureSettings, expose
+from camval.sensor.spec import SensorModel
+from camval.targets.definitions import FlatField, Target
+from camval.targets.poses import Pose, generate_poses
+
+__all__ = ["RenderSet", "RenderedView", "default_distance_mm", "render_views"]
+
+
+@dataclass(frozen=True)
+class RenderedView:
+    """One rendered image.
+
+    Attributes
+    ----------
+    dn : ndarray of uint16, shape (H, W)
+    irradiance_W_m2 : ndarray of float64, shape (H, W)
+        Film irradiance before transmittance, flare and noise.
+    pose : Pose or None
+    corners_px, corners_chief_px : ndarray of shape (N, 2) or None
+        True image positions of the board's corners: PSF centroid and chief ray.
+    """
+
+    dn: np.ndarray
+    irradiance_W_m2: np.ndarray
+    pose: Pose | None
+    corners_px: np.ndarray | None
+    corners_chief_px: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class RenderSet:
+    """A rendered calibration set.
+
+    Attributes
+    ----------
+    views : list of RenderedView
+    truth : dict
+        The ``truth.json`` document.
+    paraxial : ParaxialData
+    """
+
+    views: list[RenderedView]
+    truth: dict[str, Any]
+    paraxial: ParaxialData = field(repr=False)
+
+
+def default_distance_mm(
+    target: Target, f_eq_mm: float, sensor: SensorModel, fill: float = 0.55
+) -> float:
+    """Entrance pupil to board distance at which the board spans ``fill`` of the frame width."""
+    c = target.corners_mm
+    pad = 2 * getattr(target, "square_size_mm", getattr(target, "spacing_mm", 0.0))
+    width = np.ptp(c[:, 0]) + pad
+    height = np.ptp(c[:, 1]) + pad
+    w, h = sensor.size_mm
+    return f_eq_mm * max(width / (fill * w), height / (fill * h))
+
+
+def render_views(
+    lens: Prescription,
+    target: Target,
+    *,
+    sensor: SensorModel | None = None,
+    model: ModelName = "geometric",
+    poses: list[Pose] | None = None,
+    n_poses: int = 12,
+    spp: int = 16,
+    f_number: float | None = None,
+    focus_mm: float | None = None,
+    seed: int = 0,
+    exposure: ExposureSettings | None = None,
+    noise: bool = True,
+    out_dir: str | Path | None = None,
+    formats: tuple[str, ...] = ("png",),
+    progress: bool = False,
+) -> RenderSet:
+    """Render board views (or a flat field) through a lens and write them with their truth.
+
+    Parameters
+    ----------
+    lens : Prescription
+    target : Target
+    sensor : SensorModel, optional
+        Default: 1280 x 960 pixels of 20 µm.
+    model : {"pinhole", "thin", "thick", "geometric"}
+    poses : list of Pose, optional
+        Explicit poses; else ``n_poses`` are generated (seeded).
+    spp : int
+        Samples per pixel (pixel area and aperture).
+    f_number, focus_mm : float, optional
+        Default: the lens file's f-number (else wide open) and a focus on the
+        nominal board distance.
+    seed : int
+        Seeds the poses, the samples and the noise.
+    exposure : ExposureSettings, optional
+        Default: automatic exposure time (brightest 1 % of the first view at 70 %
+        of full well), 0.95 per glass-air surface, no flare.
+    noise : bool
+        Photon shot noise and read noise.
+    out_dir : path, optional
+        Where to write the images and ``truth.json`` (written last).
+    formats : tuple of {"png", "tiff", "npy", "dng"}
+    progress : bool
+        Progress on stderr.
+    """
+    from camval import __version__
+
+    sensor = sensor or SensorModel()
+    exposure = exposure or ExposureSettings()
+    for fmt in formats:
+        if fmt not in FORMATS:
+            raise RenderError(f"unknown image format {fmt!r}; use {', '.join(FORMATS)}")
+    board = not isinstance(target, FlatField)
+    par0 = paraxial_analysis(lens, f_number=f_number, focus_mm=focus_mm)
+    distance = default_distance_mm(target, par0.f_eq_mm, sensor) if board else math.inf
+    if focus_mm is None and board and math.isinf(par0.focus_mm):
+        # focus on the nominal board distance (object to image plane)
+        guess = distance
+        for _ in range(3):
+            par0 = paraxial_analysis(lens, f_number=f_number, focus_mm=guess)
+            guess = distance + par0.image_plane_z_mm - par0.entrance_pupil_z_mm
+        focus_mm = guess
+    par = paraxial_analysis(lens, f_number=f_number, focus_mm=focus_mm)
+    if board and poses is None:
+        poses = generate_poses(
+            target,
+            count=n_poses,
+            distance_mm=distance,
+            f_eq_mm=par.f_eq_mm,
+            sensor_size_mm=sensor.size_mm,
+            seed=seed,
+        )
+    views_poses: list[Pose | None] = list(poses) if board else [None]
+    lens_model = make_model(
+        model,
+        lens,
+        focus_mm=par.focus_mm,
+        f_number=f_number,
+        max_film_radius_mm=sensor.half_diagonal_mm * 1.001,
+    )
+    tau = exposure.tau(lens, par.wavelength_nm)
+    stop_fraction = par.stop_semi_diameter_mm / lens.surfaces[lens.stop_index].semi_diameter_mm
+    rng = np.random.default_rng(seed + 1) if noise else None
+    out = None if out_dir is None else Path(out_dir)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    views, truth_views = [], []
+    for k, pose in enumerate(views_poses):
+        if progress:
+            import sys
+
+            print(f"view {k + 1}/{len(views_poses)}", file=sys.stderr)
+        e = film_irradiance(
+            lens_model, par, target, pose, sensor, spp=spp, seed=seed * 1000 + k, progress=progress
+        )
+        if k == 0:
+            # one exposure for the whole set, fixed on the first view if automatic
+            exposure = exposure.resolve_auto(e, sensor, tau=tau, wavelength_nm=par.wavelength_nm)
+        dn, _ = expose(
+            e,
+            sensor,
+            exposure,
+            tau=tau,
+            wavelength_nm=par.wavelength_nm,
+            stop_fraction=stop_fraction,
+            rng=rng,
+        )
+        corners = chief = None
+        entry: dict[str, Any] = {}
+        if pose is not None:
+            p_cam = pose.to_cam(target.corners_mm)
+            normal = np.broadcast_to(np.array([0.0, 0.0, 1.0]) @ pose.R.T, p_cam.shape)
+            pts = lens_from_cam(p_cam, par.entrance_pupil_z_mm)
+            n_lens = np.stack([normal[:, 0], -normal[:, 1], -normal[:, 2]], axis=-1)
+            chief_mm, cen_mm, found = image_points(lens_model, pts, normals_lens=n_lens)
+            corners = pixel_from_film(cen_mm, sensor)
+            chief = pixel_from_film(chief_mm, sensor)
+            entry = {
+                "T_cam_board": pose.T_cam_board.tolist(),
+                "corners_cam_mm": p_cam.tolist(),
+                "corners_px": _rows(corners),
+                "corners_chief_px": _rows(chief),
+                "corners_found": found.tolist(),
+            }
+        name = f"view_{k:03d}" if pose is not None else "flat_000"
+        files = {}
+        if out is not None:
+            for fmt in formats:
+                f = out / f"{name}.{fmt}"
+                write_image(f, dn, fmt, sensor, irradiance=e)
+                files[fmt] = f.name
+        truth_views.append(
+            {"image": files.get(formats[0], f"{name}.{formats[0]}"), "files": files, **entry}
+        )
+        views.append(RenderedView(dn, e, pose, corners, chief))
+    truth = {
+        "schema": "camval.truth/1",
+        "camval_version": __version__,
+        "lens": {"name": lens.name, "path": None if lens.path is None else str(lens.path)},
+        "model": model,
+        "focus_mm": None if math.isinf(par.focus_mm) else par.focus_mm,
+        "f_number": par.f_number,
+        "f_eq_mm": par.f_eq_mm,
+        "entrance_pupil_z_mm": par.entrance_pupil_z_mm,
+        "wavelength_nm": par.wavelength_nm,
+        "seed": seed,
+        "spp": spp,
+        "noise": noise,
+        "image_size": [sensor.width_px, sensor.height_px],
+        "pixel_pitch_mm": sensor.pixel_pitch_mm,
+        "principal_point_px": list(sensor.principal_point_px),
+        "sensor": {k: v for k, v in sensor.__dict__.items()},
+        "exposure": {
+            "exposure_time_s": exposure.exposure_time_s,
+            "transmittance": tau,
+            "flare_fraction": exposure.flare_fraction,
+        },
+        "target": _target_doc(target),
+        "views": truth_views,
+    }
+    if out is not None:
+        write_json(out / "truth.json", truth)
+    return RenderSet(views, truth, par)
+
+
+def _rows(a: np.ndarray) -> list[list[float | None]]:
+    return [[None if not np.isfinite(v) else float(v) for v in row] for row in a]
+
+
+def _target_doc(t: Target) -> dict[str, Any]:
+    doc: dict[str, Any] = {"kind": t.kind, "name": t.name}
+    for key in (
+        "inner_corners",
+        "square_size_mm",
+        "squares",
+        "marker_size_mm",
+        "dictionary",
+        "grid",
+        "spacing_mm",
+        "diameter_mm",
+        "asymmetric",
+        "radiance_W_m2_sr",
+        "black_patch_deg",
+    ):
+        if hasattr(t, key):
+            v = getattr(t, key)
+            doc[key] = list(v) if isinstance(v, tuple) else v
+    return doc

@@ -1,0 +1,347 @@
+"""Rendering: radiometry, geometry of the image, truth, outputs, noise."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from camval.cli import main
+from camval.models import make_model
+from camval.optics import load_lens, paraxial_analysis
+from camval.render.renderer import film_irradiance
+from camval.render.views import render_views
+from camval.sensor.exposure import ExposureSettings, FocalPlaneShutter, LeafShutter, expose
+from camval.sensor.spec import SensorModel
+from camval.targets.definitions import load_target
+from camval.targets.poses import Pose, load_poses
+from camval.trace.analysis import relative_illumination
+
+SMALL = SensorModel(width_px=320, height_px=240, pixel_pitch_um=80.0)
+
+
+def fronto_pose(target, corner_index, z_mm):
+    """A fronto-parallel pose that puts one board corner on the optical axis."""
+    T = np.eye(4)
+    T[:3, 3] = np.array([0.0, 0.0, z_mm]) - target.corners_mm[corner_index]
+    return Pose(T)
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_flat_field_through_pinhole_follows_cos4(fused):
+    from camval.render.renderer import sample_pattern
+
+    p = load_lens("dgauss.50mm")
+    par = paraxial_analysis(p, f_number=4.0)
+    m = make_model("pinhole", p, f_number=4.0)
+    flat = load_target("flat_field")
+    spp, seed = 16, 0
+    e = film_irradiance(m, par, flat, None, SMALL, spp=spp, seed=seed, fused=fused)
+    # the documented sampling: Halton points shifted per pixel, pixel centres at integers
+    shifts = np.random.default_rng(seed).random((SMALL.height_px, SMALL.width_px, 4))
+    smp = (sample_pattern(spp, seed)[None, None] + shifts[:, :, None, :]) % 1.0
+    v, u = np.mgrid[0 : SMALL.height_px, 0 : SMALL.width_px]
+    cu, cv_ = SMALL.principal_point_px
+    us = u[..., None] + smp[..., 0] - 0.5 - cu
+    vs = v[..., None] + smp[..., 1] - 0.5 - cv_
+    r2 = (us**2 + vs**2) * SMALL.pixel_pitch_mm**2
+    cos4 = (par.f_eq_mm**2 / (par.f_eq_mm**2 + r2)) ** 2
+    expected = flat.radiance_W_m2_sr * math.pi / 4 / par.working_f_number**2 * cos4.mean(axis=-1)
+    assert np.max(np.abs(e / expected - 1)) < 1e-12
+    # and against cos^4 at the pixel centres, up to the sampling of the pixel area
+    r2c = ((u - cu) ** 2 + (v - cv_) ** 2) * SMALL.pixel_pitch_mm**2
+    centre = (
+        flat.radiance_W_m2_sr
+        * math.pi
+        / 4
+        / par.working_f_number**2
+        * (par.f_eq_mm**2 / (par.f_eq_mm**2 + r2c)) ** 2
+    )
+    assert np.max(np.abs(e / centre - 1)) < 3e-4
+
+
+def test_fused_and_numpy_renders_agree():
+    p = load_lens("wide.22mm")
+    par = paraxial_analysis(p, f_number=4.0, focus_mm=900.0)
+    board = load_target("checkerboard_9x6_20mm")
+    pose = fronto_pose(board, 22, 600.0)
+    tiny = SensorModel(width_px=80, height_px=60, pixel_pitch_um=320.0)
+    for kind in ("pinhole", "thin", "thick", "geometric"):
+        m = make_model(
+            kind, p, f_number=4.0, focus_mm=900.0, max_film_radius_mm=tiny.half_diagonal_mm * 1.01
+        )
+        a = film_irradiance(m, par, board, pose, tiny, spp=4, seed=5, fused=True)
+        b = film_irradiance(m, par, board, pose, tiny, spp=4, seed=5, fused=False)
+        assert np.max(np.abs(a - b)) <= 1e-12 * np.max(b), kind
+
+
+def test_geometric_flat_field_matches_relative_illumination():
+    from camval.trace.analysis import pupil_irradiance
+    from camval.trace.tracer import lens_geometry
+
+    p = load_lens("dgauss.50mm")
+    par = paraxial_analysis(p)
+    sensor = SensorModel(width_px=41, height_px=1, pixel_pitch_um=500.0)  # a row of pixels along x
+    m = make_model("geometric", p, max_film_radius_mm=sensor.half_diagonal_mm * 1.01)
+    flat = load_target("flat_field")
+    e = film_irradiance(m, par, flat, None, sensor, spp=65536, seed=1)[0] / flat.radiance_W_m2_sr
+    h = (np.arange(41) - 20) * sensor.pixel_pitch_mm
+    ref = pupil_irradiance(lens_geometry(p, par), par, np.abs(h), samples=256, seed=2)
+    # a pixel of 0.5 mm, 65536 samples: Monte Carlo error about 0.2 %
+    assert np.max(np.abs(e / ref - 1)) < 6e-3
+    assert np.max(np.abs((e / e[20]) / (ref / ref[20]) - 1)) < 6e-3
+    # the same falloff as the relative-illumination analysis, which is the truth for RI
+    ri = relative_illumination(p, heights=3, max_height_mm=10.0, samples=256, seed=2)
+    assert np.allclose((e / e[20])[[20, 30, 40]], ri.relative_illumination, atol=8e-3)
+
+
+def detect(img8, pattern):
+    ok, c = cv2.findChessboardCornersSB(img8, pattern, flags=cv2.CALIB_CB_ACCURACY)
+    assert ok
+    return c.reshape(-1, 2)
+
+
+def as8(e):
+    return cv2.normalize(e, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+@pytest.mark.parametrize("model", ["pinhole", "geometric"])
+def test_detected_corners_match_truth(model):
+    board = load_target("checkerboard_9x6_20mm")
+    p = load_lens("dgauss.50mm")
+    sensor = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0)
+    pose = fronto_pose(board, 22, 700.0)
+    rs = render_views(
+        p,
+        board,
+        sensor=sensor,
+        model=model,
+        poses=[pose],
+        spp=64,
+        f_number=5.6,
+        noise=False,
+        seed=3,
+    )
+    v = rs.views[0]
+    c = detect(as8(v.dn.astype(float)), board.inner_corners)
+    if np.linalg.norm(c[0] - v.corners_px[0]) > np.linalg.norm(c[0] - v.corners_px[-1]):
+        c = c[::-1]
+    err = np.linalg.norm(c - v.corners_px, axis=1)
+    assert np.sqrt(np.mean(err**2)) < 0.05
+    if model == "pinhole":
+        assert err.max() < 0.05
+        assert np.allclose(v.corners_px, v.corners_chief_px)
+
+
+def test_pixel_centres_and_orientation():
+    board = load_target("checkerboard_9x6_20mm")
+    p = load_lens("dgauss.50mm")
+    sensor = SensorModel(width_px=641, height_px=481, pixel_pitch_um=40.0)
+    k = 22  # corner (4, 2) of the 9 x 6 board, put on the optical axis
+    rs = render_views(
+        p,
+        board,
+        sensor=sensor,
+        model="pinhole",
+        poses=[fronto_pose(board, k, 700.0)],
+        spp=64,
+        noise=False,
+        f_number=5.6,
+    )
+    v = rs.views[0]
+    cu, cv_ = sensor.principal_point_px
+    assert np.allclose(v.corners_px[k], (cu, cv_), atol=1e-9)
+    c = detect(as8(v.dn.astype(float)), board.inner_corners)
+    if np.linalg.norm(c[0] - v.corners_px[0]) > np.linalg.norm(c[0] - v.corners_px[-1]):
+        c = c[::-1]
+    # a half-pixel shift in the renderer would show here as 0.5 px
+    assert np.linalg.norm(c[k] - (cu, cv_)) < 0.05
+    # board x (columns) runs right and board y (rows) runs down: up-left corner first, no mirror
+    first, along_x, along_y = v.corners_px[0], v.corners_px[1], v.corners_px[9]
+    assert first[0] < cu and first[1] < cv_
+    ex, ey = along_x - first, along_y - first
+    assert ex[0] > 0 and abs(ex[1]) < 1e-9 and ey[1] > 0
+    assert ex[0] * ey[1] - ex[1] * ey[0] > 0
+
+
+def test_same_seed_same_image_and_noise_changes_with_seed():
+    p = load_lens("singlet.bk7")
+    flat = load_target("flat_field")
+    a = render_views(p, flat, sensor=SMALL, model="thin", seed=4).views[0].dn
+    b = render_views(p, flat, sensor=SMALL, model="thin", seed=4).views[0].dn
+    c = render_views(p, flat, sensor=SMALL, model="thin", seed=5).views[0].dn
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_flat_field_noise_statistics():
+    p = load_lens("singlet.bk7")
+    par = paraxial_analysis(p)
+    m = make_model("pinhole", p)
+    sensor = SensorModel(
+        width_px=200, height_px=200, pixel_pitch_um=20.0, read_noise_e=12.0, gain_e_per_dn=1.5
+    )
+    e = film_irradiance(m, par, load_target("flat_field"), None, sensor, spp=4, seed=0)
+    settings = ExposureSettings().resolve_auto(e, sensor, tau=0.9, wavelength_nm=par.wavelength_nm)
+    dn, electrons = expose(
+        e, sensor, settings, tau=0.9, wavelength_nm=par.wavelength_nm, rng=np.random.default_rng(9)
+    )
+    mean_dn = electrons / sensor.gain_e_per_dn + sensor.black_level_dn
+    var_dn = (electrons + sensor.read_noise_e**2) / sensor.gain_e_per_dn**2 + 1 / 12
+    z = (dn - mean_dn) / np.sqrt(var_dn)
+    assert abs(z.mean()) < 0.03  # 40000 pixels: standard error 0.005
+    assert z.var() == pytest.approx(1.0, abs=0.04)
+    assert electrons.max() == pytest.approx(0.7 * sensor.full_well_e, rel=0.02)
+
+
+def test_shutters_and_flare():
+    sensor = SensorModel(width_px=4, height_px=100)
+    e = np.full((100, 4), 1e-3)
+    leaf = LeafShutter(opening_s=0.002, open_s=0.01, closing_s=0.002)
+    t1, t2, t3 = leaf.times(1.0)
+    assert leaf.efficiency(1.0) == pytest.approx((t1 / 2 + t2 + t3 / 2) / (t1 + t2 + t3))
+    assert leaf.efficiency(0.25) > leaf.efficiency(1.0)  # a small stop is uncovered sooner
+    fp = ExposureSettings(shutter=FocalPlaneShutter(0.01, 0.003, 0.004))
+    _, el = expose(e, sensor, fp, tau=1.0, wavelength_nm=550.0)
+    assert el[-1, 0] > el[0, 0]  # the slower second curtain exposes the bottom longer
+    flare = ExposureSettings(exposure_time_s=0.01, flare_fraction=0.1)
+    _, with_flare = expose(e, sensor, flare, tau=1.0, wavelength_nm=550.0)
+    _, without = expose(
+        e, sensor, ExposureSettings(exposure_time_s=0.01), tau=1.0, wavelength_nm=550.0
+    )
+    assert np.allclose(with_flare / without, 1.1)
+
+
+def test_dng_round_trip_through_rawpy(tmp_path):
+    rawpy = pytest.importorskip("rawpy")
+    p = load_lens("dgauss.50mm")
+    sensor = SensorModel(
+        width_px=160,
+        height_px=120,
+        pixel_pitch_um=160.0,
+        bayer="RGGB",
+        bit_depth=12,
+        black_level_dn=64,
+    )
+    rs = render_views(
+        p,
+        load_target("flat_field"),
+        sensor=sensor,
+        model="pinhole",
+        out_dir=tmp_path,
+        formats=("dng", "png"),
+    )
+    with rawpy.imread(str(tmp_path / "flat_000.dng")) as raw:
+        assert np.array_equal(raw.raw_image_visible, rs.views[0].dn)
+        assert list(raw.black_level_per_channel) == [64, 64, 64, 64]
+        assert raw.white_level == 4095
+        assert raw.raw_pattern.tolist() == [[0, 1], [3, 2]]
+    # the mosaic: red sites respond less than green ones in a flat field
+    dn = rs.views[0].dn.astype(float)
+    assert dn[0::2, 0::2].mean() < dn[0::2, 1::2].mean()
+    png = cv2.imread(str(tmp_path / "flat_000.png"), cv2.IMREAD_UNCHANGED)
+    assert png.dtype == np.uint16 and np.array_equal(png, rs.views[0].dn)
+
+
+def test_truth_file_contract(tmp_path):
+    p = load_lens("dgauss.50mm")
+    board = load_target("checkerboard_9x6_20mm")
+    render_views(p, board, sensor=SMALL, model="thick", n_poses=2, spp=4, out_dir=tmp_path, seed=2)
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    assert truth["image_size"] == [320, 240]
+    assert truth["pixel_pitch_mm"] == pytest.approx(0.08)
+    assert truth["target"]["kind"] == "checkerboard"
+    assert truth["target"]["inner_corners"] == [9, 6] and truth["target"]["square_size_mm"] == 20.0
+    assert len(truth["views"]) == 2
+    for view in truth["views"]:
+        assert (tmp_path / view["image"]).is_file()
+        assert np.array(view["corners_px"]).shape == (54, 2)
+        assert np.array(view["corners_chief_px"]).shape == (54, 2)
+    assert not list(tmp_path.glob(".*"))  # no temporary files left
+
+
+def test_poses_file_and_generator():
+    board = load_target("checkerboard_9x6_20mm")
+    poses = load_poses("synthetic_targets/poses_example.toml")
+    assert len(poses) == 3 and np.allclose(poses[0].R, np.eye(3))
+    from camval.targets.poses import generate_poses
+
+    gen = generate_poses(
+        board, count=9, distance_mm=700.0, f_eq_mm=52.0, sensor_size_mm=(25.6, 19.2), seed=3
+    )
+    again = generate_poses(
+        board, count=9, distance_mm=700.0, f_eq_mm=52.0, sensor_size_mm=(25.6, 19.2), seed=3
+    )
+    assert all(
+        np.array_equal(a.T_cam_board, b.T_cam_board) for a, b in zip(gen, again, strict=True)
+    )
+    tilts = [math.degrees(math.acos(np.clip(q.R[2, 2], -1, 1))) for q in gen]
+    assert tilts[0] == 0 and max(tilts) > 15 and max(tilts) < 65
+    # every board corner stays in front of the camera and inside the frame (pinhole)
+    for q in gen:
+        c = q.to_cam(board.corners_mm)
+        img = 52.0 * c[:, :2] / c[:, 2:3]
+        assert np.all(np.abs(img[:, 0]) < 12.8) and np.all(np.abs(img[:, 1]) < 9.6)
+
+
+def test_charuco_layout_matches_opencv():
+    board = load_target("charuco_6x8_20mm")
+    d = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    cvb = cv2.aruco.CharucoBoard((6, 8), 20.0, 14.0, d)
+    img = cvb.generateImage((1200, 1600), marginSize=0, borderBits=1)
+    yy, xx = np.mgrid[0:1600, 0:1200]
+    mine = board.reflectance((xx + 0.5) * 0.1 - 20, (yy + 0.5) * 0.1 - 20) > 0.5
+    disagree = mine != (img > 127)
+    # only resampling at cell edges differs: no square or marker cell is wrong
+    assert disagree.reshape(8, 200, 6, 200).mean(axis=(1, 3)).max() < 0.02
+    assert np.allclose(board.corners_mm[:, :2] + 20.0, cvb.getChessboardCorners()[:, :2])
+
+
+def test_cli_render(tmp_path, capsys):
+    out = tmp_path / "set"
+    code = main(
+        [
+            "render",
+            "singlet.bk7",
+            "--target",
+            "checkerboard_9x6_20mm",
+            "--poses",
+            "1",
+            "--model",
+            "pinhole",
+            "--spp",
+            "4",
+            "--size",
+            "160x120",
+            "--pixel-um",
+            "160",
+            "--seed",
+            "1",
+            "-o",
+            str(out),
+            "--quiet",
+        ]
+    )
+    assert code == 0
+    assert (out / "truth.json").is_file() and (out / "view_000.png").is_file()
+    assert main(["render", "singlet.bk7", "--target", "nope", "-o", str(out)]) == 2
+    assert (
+        main(
+            [
+                "render",
+                "singlet.bk7",
+                "--target",
+                "flat_field",
+                "--format",
+                "dng",
+                "-o",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 2
+    )
+    assert "--bayer" in capsys.readouterr().err
