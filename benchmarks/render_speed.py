@@ -35,21 +35,44 @@ def main() -> None:
     board = load_target("checkerboard_9x6_20mm")
     par0 = paraxial_analysis(lens)
     distance = default_distance_mm(board, par0.f_eq_mm, sensor)
-    par = paraxial_analysis(lens, focus_mm=distance + par0.image_plane_z_mm - par0.entrance_pupil_z_mm)
-    pose = generate_poses(board, count=2, distance_mm=distance, f_eq_mm=par.f_eq_mm,
-                          sensor_size_mm=sensor.size_mm, seed=0)[1]
+    par = paraxial_analysis(
+        lens, focus_mm=distance + par0.image_plane_z_mm - par0.entrance_pupil_z_mm
+    )
+    pose = generate_poses(
+        board,
+        count=2,
+        distance_mm=distance,
+        f_eq_mm=par.f_eq_mm,
+        sensor_size_mm=sensor.size_mm,
+        seed=0,
+    )[1]
     rays = w * h * args.spp
-    print(f"{args.lens}, {w}x{h}, {args.spp} spp = {rays / 1e6:.1f} M rays; {os.cpu_count()} CPU cores")
+    print(
+        f"{args.lens}, {w}x{h}, {args.spp} spp = {rays / 1e6:.1f} M rays; {os.cpu_count()} CPU cores"
+    )
     print(f"{'model':10s} {'path':7s} {'seconds':>8s} {'M rays/s':>9s}")
     for kind in ("pinhole", "thin", "thick", "geometric"):
-        m = make_model(kind, lens, focus_mm=par.focus_mm, max_film_radius_mm=sensor.half_diagonal_mm * 1.001)
+        m = make_model(
+            kind, lens, focus_mm=par.focus_mm, max_film_radius_mm=sensor.half_diagonal_mm * 1.001
+        )
         paths = [True, False] if args.numpy else [True]
         for fused in paths:
-            film_irradiance(m, par, board, pose, SensorModel(width_px=32, height_px=24), spp=2, seed=0, fused=fused)
+            film_irradiance(
+                m,
+                par,
+                board,
+                pose,
+                SensorModel(width_px=32, height_px=24),
+                spp=2,
+                seed=0,
+                fused=fused,
+            )
             t0 = time.perf_counter()
             film_irradiance(m, par, board, pose, sensor, spp=args.spp, seed=0, fused=fused)
             sec = time.perf_counter() - t0
-            print(f"{kind:10s} {'fused' if fused else 'numpy':7s} {sec:8.2f} {rays / sec / 1e6:9.1f}")
+            print(
+                f"{kind:10s} {'fused' if fused else 'numpy':7s} {sec:8.2f} {rays / sec / 1e6:9.1f}"
+            )
 
 
 if __name__ == "__main__":

@@ -42,8 +42,13 @@ def make_model(
     f_number: float | None = None,
     wavelength_nm: float | None = None,
     max_film_radius_mm: float = 25.0,
+    fresnel: bool = False,
 ) -> LensModel:
-    """Build the lens model ``kind`` of a prescription at a focus and f-number."""
+    """Build the lens model ``kind`` of a prescription at a focus and f-number.
+
+    ``fresnel`` makes the geometric model weight each ray by its own Fresnel
+    transmittance (the approximate models take a transmittance in the exposure).
+    """
     par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number, wavelength_nm=wavelength_nm)
     if kind == "pinhole":
         return pinhole_model(par)
@@ -52,7 +57,7 @@ def make_model(
     if kind == "thick":
         return thick_lens_model(par)
     if kind == "geometric":
-        return geometric_model(p, par, max_film_radius_mm=max_film_radius_mm)
+        return geometric_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
     from camval.errors import CamvalError
 
     raise CamvalError(f"unknown lens model {kind!r}; use pinhole, thin, thick or geometric")

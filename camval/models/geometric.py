@@ -49,6 +49,7 @@ class GeometricModel:
     radii_mm: np.ndarray = field(repr=False)
     bounds: np.ndarray = field(repr=False)
     fused: bool = False
+    fresnel: bool = False
 
     def _box(self, r: np.ndarray) -> np.ndarray:
         """Union of the bounds at the two table radii around each film radius."""
@@ -95,10 +96,18 @@ class GeometricModel:
         s = np.where(r > 0, xy[..., 1] / np.where(r > 0, r, 1.0), 0.0)
         plane = np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
         out, d = rear_plane_rays(
-            self.geometry, self.paraxial, xy, plane, wavelength_nm=lam, fused=self.fused
+            self.geometry,
+            self.paraxial,
+            xy,
+            plane,
+            wavelength_nm=lam,
+            fused=self.fused,
+            fresnel=self.fresnel,
         )
         alive = out.alive & (area > 0)
         weight = np.where(alive, rear_plane_weight(self.geometry, self.paraxial, area, d), 0.0)
+        if self.fresnel:
+            weight = weight * out.transmittance
         return CameraRays(out.origin, out.direction, weight, alive)
 
 
@@ -110,6 +119,7 @@ def geometric_model(
     table_radii: int = 64,
     grid: int = 64,
     fused: bool | None = None,
+    fresnel: bool = False,
 ) -> GeometricModel:
     """Geometric model at the focus and f-number of ``par``.
 
@@ -121,6 +131,8 @@ def geometric_model(
         Size of the exit-pupil bounds table and of its coarse grid.
     fused : bool, optional
         Trace with the fused numba kernel (default: when numba is installed).
+    fresnel : bool
+        Weight each ray by its Fresnel transmittance through the (uncoated) lens.
     """
     from camval.trace.fused import fused_available
 
@@ -128,4 +140,6 @@ def geometric_model(
     g = lens_geometry(p, par)
     radii = np.linspace(0.0, max_film_radius_mm, table_radii)
     bounds = exit_pupil_bounds(g, par, radii, grid=grid)
-    return GeometricModel("geometric", par.image_plane_z_mm, g, par, radii, bounds, use_fused)
+    return GeometricModel(
+        "geometric", par.image_plane_z_mm, g, par, radii, bounds, use_fused, fresnel
+    )

@@ -52,6 +52,7 @@ def _kernel(  # pragma: no cover - compiled
     rot,
     trans,
     z_ep,
+    fresnel,
 ):
     h, w = out.shape
     spp = pattern.shape[0]
@@ -133,6 +134,7 @@ def _kernel(  # pragma: no cover - compiled
                     dx, dy, dz = tx / n, ty / n, ddz / n
                     cos_t = dz
                     alive = area > 0
+                    trans_f = 1.0
                     for kk in range(nsurf):
                         if not alive:
                             break
@@ -176,12 +178,18 @@ def _kernel(  # pragma: no cover - compiled
                         if k2 < 0.0:
                             alive = False
                             break
-                        g = eta * cosi - math.copysign(math.sqrt(k2), cosi)
+                        cost = math.sqrt(k2)
+                        g = eta * cosi - math.copysign(cost, cosi)
+                        if fresnel:
+                            ci = abs(cosi)
+                            rs = (eta * ci - cost) / (eta * ci + cost)
+                            rp = (ci - eta * cost) / (ci + eta * cost)
+                            trans_f *= 1.0 - 0.5 * (rs * rs + rp * rp)
                         dx = eta * dx + g * nx
                         dy = eta * dy + g * ny
                         dz = eta * dz + g * nz
                     if alive:
-                        wgt = area * cos_t**4 / (ddz * ddz)
+                        wgt = area * cos_t**4 / (ddz * ddz) * trans_f
                         ox, oy, oz = x, y, z
                 if wgt == 0.0:
                     continue

@@ -242,6 +242,7 @@ def _fused(model, target, pose, sensor, pattern, shifts, z_ep) -> np.ndarray:
         rot,
         trans,
         z_ep,
+        bool(getattr(model, "fresnel", False)),
     )
     if not np.all(np.isfinite(out)):
         raise RenderError("the render produced non-finite irradiance")

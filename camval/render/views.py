@@ -154,14 +154,17 @@ def render_views(
             seed=seed,
         )
     views_poses: list[Pose | None] = list(poses) if board else [None]
+    # Fresnel through the geometric model: each ray carries its own transmittance
+    per_ray_fresnel = exposure.transmittance == "fresnel" and model == "geometric"
     lens_model = make_model(
         model,
         lens,
         focus_mm=par.focus_mm,
         f_number=f_number,
         max_film_radius_mm=sensor.half_diagonal_mm * 1.001,
+        fresnel=per_ray_fresnel,
     )
-    tau = exposure.tau(lens, par.wavelength_nm)
+    tau = 1.0 if per_ray_fresnel else exposure.tau(lens, par.wavelength_nm)
     stop_fraction = par.stop_semi_diameter_mm / lens.surfaces[lens.stop_index].semi_diameter_mm
     rng = np.random.default_rng(seed + 1) if noise else None
     out = None if out_dir is None else Path(out_dir)

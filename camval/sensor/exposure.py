@@ -124,7 +124,8 @@ class ExposureSettings:
         full well, or the white level if the ADC clips first).
     transmittance : {"simple", "fresnel"} or float
         ``"simple"``: 0.95 per glass-air surface; ``"fresnel"``: uncoated Fresnel
-        at normal incidence; a number: that τ.
+        at each surface, per ray and angle-dependent with the geometric model, at
+        normal incidence with the approximate ones; a number: that τ.
     flare_fraction : float
         Scene-dependent veiling flare, a fraction of the mean image irradiance.
     flare_irradiance_W_m2 : float

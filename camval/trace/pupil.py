@@ -24,6 +24,7 @@ def rear_plane_rays(
     *,
     wavelength_nm: float | np.ndarray | None = None,
     fused: bool = False,
+    fresnel: bool = False,
 ) -> tuple[TraceResult, np.ndarray]:
     """Trace rays from film points toward points of the rear-vertex plane, out of the lens.
 
@@ -31,6 +32,10 @@ def rear_plane_rays(
     ----------
     film_xy_mm, plane_xy_mm : ndarray of shape (..., 2)
         Points on the image plane and on the plane of the last vertex (broadcast).
+    fused : bool
+        Use the fused numba kernel (scalar wavelength only, no Fresnel).
+    fresnel : bool
+        Return the rays' Fresnel transmittance too.
 
     Returns
     -------
@@ -47,11 +52,11 @@ def rear_plane_rays(
     d = np.concatenate([plane - film, np.full((*film.shape[:-1], 1), dz)], axis=-1)
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     o = np.concatenate([film, np.full((*film.shape[:-1], 1), par.image_plane_z_mm)], axis=-1)
-    if fused and np.ndim(lam) == 0:
+    if fused and not fresnel and np.ndim(lam) == 0:
         from camval.trace.fused import trace_rays_fused
 
         return trace_rays_fused(g, o, d, wavelength_nm=float(lam), toward="scene"), d
-    return trace_rays(g, o, d, wavelength_nm=lam, toward="scene"), d
+    return trace_rays(g, o, d, wavelength_nm=lam, toward="scene", fresnel=fresnel), d
 
 
 def rear_plane_weight(

@@ -122,6 +122,9 @@ class TraceResult:
         ALIVE, MISSED, CLIPPED or TIR.
     surface : int8 array of shape (...)
         0-based surface where a dead ray died (-1 for live rays).
+    transmittance : array of shape (...) or None
+        Product of the unpolarised Fresnel transmittances ``1 - (R_s + R_p) / 2`` at
+        every refraction (uncoated surfaces), when asked for; else None.
     """
 
     origin: Any
@@ -129,6 +132,7 @@ class TraceResult:
     alive: Any
     status: Any
     surface: Any
+    transmittance: Any = None
 
 
 def trace_rays(
@@ -141,6 +145,7 @@ def trace_rays(
     to_z_mm: float | None = None,
     first_surface: int | None = None,
     last_surface: int | None = None,
+    fresnel: bool = False,
     backend: str | None = None,
 ) -> TraceResult:
     """Trace rays through every surface of the lens.
@@ -166,6 +171,9 @@ def trace_rays(
         0-based surfaces to start and end with, in the order of travel (default:
         all). E.g. ``toward="scene", first_surface=stop - 1, last_surface=0``
         traces rays that start at the stop out of the front of the lens.
+    fresnel : bool
+        Also return the Fresnel transmittance of each ray (angle-dependent,
+        unpolarised, uncoated surfaces).
     backend : {"numpy", "torch"}, optional
         Default: inferred from the arrays.
 
@@ -201,6 +209,7 @@ def trace_rays(
     alive = ops.full_like(x, True, dtype=bool if ops.name == "numpy" else ops.xp.bool)
     status = ops.full_like(x, ALIVE, dtype=ops.int8())
     died_at = ops.full_like(x, -1, dtype=ops.int8())
+    transmittance = ops.full_like(x, 1.0) if fresnel else None
 
     for k in order:
         zk = geometry.vertex_z_mm[k]
@@ -256,7 +265,16 @@ def trace_rays(
         status = ops.where(newly, TIR, status)
         died_at = ops.where(newly, k, died_at)
         alive = alive & (k2 >= 0)
-        g = eta * cosi - ops.copysign(ops.sqrt0(k2), cosi)
+        cost = ops.sqrt0(k2)
+        g = eta * cosi - ops.copysign(cost, cosi)
+        if fresnel:
+            # unpolarised Fresnel transmittance at this interface
+            ci = ops.xp.abs(cosi)
+            rs = (n1 * ci - n2 * cost) / (n1 * ci + n2 * cost)
+            rp = (n2 * ci - n1 * cost) / (n2 * ci + n1 * cost)
+            transmittance = ops.where(
+                alive, transmittance * (1.0 - 0.5 * (rs * rs + rp * rp)), transmittance
+            )
         dx = ops.where(alive, eta * dx + g * nx, dx)
         dy = ops.where(alive, eta * dy + g * ny, dy)
         dz = ops.where(alive, eta * dz + g * nz, dz)
@@ -271,4 +289,5 @@ def trace_rays(
         alive=alive,
         status=status,
         surface=died_at,
+        transmittance=transmittance,
     )

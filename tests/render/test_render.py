@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -345,3 +346,39 @@ def test_cli_render(tmp_path, capsys):
         == 2
     )
     assert "--bayer" in capsys.readouterr().err
+
+
+def test_fresnel_per_ray():
+    from camval.sensor.exposure import fresnel_normal_transmittance
+    from camval.trace.pupil import rear_plane_rays
+    from camval.trace.tracer import lens_geometry
+
+    p = load_lens("dgauss.50mm")
+    par = paraxial_analysis(p, f_number=16.0)
+    g = lens_geometry(p, par)
+    # near the axis at f/16 the rays meet every surface almost normally
+    plane = np.array([[0.0, 0.0], [0.2, 0.0], [0.0, 0.3]])
+    r, _ = rear_plane_rays(g, par, np.zeros(2), plane, fresnel=True)
+    t0 = fresnel_normal_transmittance(p, par.wavelength_nm)
+    assert r.alive.all()
+    assert np.allclose(r.transmittance, t0, rtol=2e-4)
+    # closed form: the glass-air surfaces of the double-Gauss, uncoated
+    n = p.indices(par.wavelength_nm)
+    closed = np.prod([1 - ((a - b) / (a + b)) ** 2 for a, b in itertools.pairwise(n)])
+    assert t0 == pytest.approx(closed, rel=1e-12)
+    assert 0.55 < t0 < 0.65  # 8 surfaces at about 94 % each
+    # off axis the angles grow and the loss with them; fused and numpy renders agree
+    sensor = SensorModel(width_px=60, height_px=40, pixel_pitch_um=400.0)
+    m = make_model("geometric", p, max_film_radius_mm=sensor.half_diagonal_mm * 1.01, fresnel=True)
+    plain = make_model("geometric", p, max_film_radius_mm=sensor.half_diagonal_mm * 1.01)
+    par_w = paraxial_analysis(p)
+    flat = load_target("flat_field")
+    a = film_irradiance(m, par_w, flat, None, sensor, spp=16, seed=1, fused=True)
+    b = film_irradiance(m, par_w, flat, None, sensor, spp=16, seed=1, fused=False)
+    c = film_irradiance(plain, par_w, flat, None, sensor, spp=16, seed=1)
+    assert np.max(np.abs(a - b)) <= 1e-12 * b.max()
+    ratio = a / c
+    # wide open (f/2) the cone's marginal rays meet the surfaces obliquely and
+    # reflect more: the centre loses a little more than at normal incidence
+    assert t0 * 0.99 < ratio[20, 30] < t0
+    assert np.all(ratio < t0)
