@@ -76,6 +76,54 @@ class ArrayOps:
         """Return the int8 dtype."""
         return self.xp.int8
 
+    # -- the few operations whose names or keywords differ between the libraries --
+    def cat_last(self, parts: list[Any]) -> Any:
+        """Concatenate along the last axis."""
+        if self.name == "numpy":
+            return np.concatenate(parts, axis=-1)
+        return self.xp.cat(parts, dim=-1)
+
+    def norm_last(self, a: Any) -> Any:
+        """Euclidean norm over the last axis, kept as a length-1 axis."""
+        if self.name == "numpy":
+            return np.linalg.norm(a, axis=-1, keepdims=True)
+        return self.xp.linalg.vector_norm(a, dim=-1, keepdim=True)
+
+    def mean_last(self, a: Any) -> Any:
+        """Mean over the last axis."""
+        return a.mean(axis=-1) if self.name == "numpy" else a.mean(dim=-1)
+
+    def sum_last(self, a: Any) -> Any:
+        """Sum over the last axis."""
+        return a.sum(axis=-1) if self.name == "numpy" else a.sum(dim=-1)
+
+    def clip(self, a: Any, lo: Any, hi: Any) -> Any:
+        """Clip into [lo, hi]."""
+        return np.clip(a, lo, hi) if self.name == "numpy" else self.xp.clamp(a, lo, hi)
+
+    def full(self, shape: tuple[int, ...], value: float, like: Any) -> Any:
+        """Array of ``value`` with the dtype and device of ``like``."""
+        if self.name == "numpy":
+            return np.full(shape, value, dtype=like.dtype)
+        return self.xp.full(shape, value, dtype=like.dtype, device=like.device)
+
+    def broadcast_to(self, a: Any, shape: tuple[int, ...]) -> Any:
+        """Broadcast (a view)."""
+        return self.xp.broadcast_to(a, shape)
+
+    def searchsorted(self, table: Any, values: Any) -> Any:
+        """Return the indices that insert ``values`` into the sorted ``table``."""
+        return self.xp.searchsorted(table, values)
+
+    def floor_int(self, a: Any) -> Any:
+        """Floor, as integers (usable as indices)."""
+        f = self.xp.floor(a)
+        return f.astype(np.int64) if self.name == "numpy" else f.long()
+
+    def to_backend(self, a: Any, like: Any) -> Any:
+        """Convert a numpy array to this backend with the dtype and device of ``like``."""
+        return self.asarray(a, like=like)
+
 
 def _is_torch(a: Any) -> bool:
     return type(a).__module__.startswith("torch")

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from camval.backend import get_ops
 from camval.models.base import CameraRays, disk_sample
 from camval.optics.approx import thick_lens, thin_lens
 from camval.optics.paraxial import ParaxialData
@@ -63,15 +64,18 @@ class PinholeModel:
         wavelength_nm: float | None = None,
     ) -> CameraRays:
         """Rays through the centre; ``pupil_u`` is ignored (a pinhole has no aperture)."""
-        xy = np.asarray(film_xy_mm, dtype=float)
+        ops = get_ops(film_xy_mm)
+        xy = film_xy_mm if ops.name == "torch" else np.asarray(film_xy_mm, dtype=float)
         if pupil_u is not None:
-            xy = np.broadcast_to(xy, np.broadcast_shapes(xy.shape, np.shape(pupil_u)))
-        d = np.concatenate([-xy, np.full((*xy.shape[:-1], 1), -self.f_eq_mm)], axis=-1)
-        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-        origin = np.broadcast_to(np.array([0.0, 0.0, self.centre_z_mm]), d.shape).copy()
+            xy = ops.broadcast_to(
+                xy, tuple(np.broadcast_shapes(tuple(xy.shape), tuple(pupil_u.shape)))
+            )
+        d = ops.cat_last([-xy, ops.full((*xy.shape[:-1], 1), -self.f_eq_mm, like=xy)])
+        d = d / ops.norm_last(d)
+        origin = ops.cat_last([0.0 * d[..., :2], 0.0 * d[..., 2:] + self.centre_z_mm])
         cos_t = -d[..., 2]
         weight = (math.pi / 4.0) * cos_t**4 / self.working_f_number**2
-        return CameraRays(origin, d, weight, np.ones(weight.shape, bool))
+        return CameraRays(origin, d, weight, weight >= 0)
 
 
 def pinhole_model(par: ParaxialData) -> PinholeModel:
@@ -120,28 +124,30 @@ class ThickLensModel:
         self, film_xy_mm: np.ndarray, pupil_u: np.ndarray, *, wavelength_nm: float | None = None
     ) -> CameraRays:
         """Rays from aperture samples toward the conjugate of each film point."""
-        xy = np.asarray(film_xy_mm, dtype=float)
-        u = np.asarray(pupil_u, dtype=float)
-        shape = np.broadcast_shapes(xy.shape, u.shape)
-        xy, u = np.broadcast_to(xy, shape), np.broadcast_to(u, shape)
+        ops = get_ops(film_xy_mm, pupil_u)
+        if ops.name == "numpy":
+            film_xy_mm, pupil_u = (
+                np.asarray(film_xy_mm, dtype=float),
+                np.asarray(pupil_u, dtype=float),
+            )
+        shape = tuple(np.broadcast_shapes(tuple(film_xy_mm.shape), tuple(pupil_u.shape)))
+        xy, u = ops.broadcast_to(film_xy_mm, shape), ops.broadcast_to(pupil_u, shape)
         ax, ay = disk_sample(u, self.aperture_radius_mm)
         b = self.image_distance_mm
         # chief direction: from the film point through H', continuing from H (nodal points)
-        chief = np.concatenate([-xy, np.full((*shape[:-1], 1), -b)], axis=-1)
         if math.isinf(self.focus_a_mm):
-            d = chief
+            d = ops.stack_last([-xy[..., 0], -xy[..., 1], 0.0 * ax - b])
         else:
             # the conjugate point lies a / b times the film point's offset, on the far side
             scale = self.focus_a_mm / b
-            target = np.concatenate(
-                [-xy * scale, np.full((*shape[:-1], 1), -self.focus_a_mm)], axis=-1
+            d = ops.stack_last(
+                [-xy[..., 0] * scale - ax, -xy[..., 1] * scale - ay, 0.0 * ax - self.focus_a_mm]
             )
-            d = target - np.stack([ax, ay, np.zeros_like(ax)], axis=-1)
-        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
-        origin = np.stack([ax, ay, np.full_like(ax, self.front_principal_z_mm)], axis=-1)
-        cos_t = b / np.sqrt(b * b + np.sum(xy * xy, axis=-1))
+        d = d / ops.norm_last(d)
+        origin = ops.stack_last([ax, ay, 0.0 * ax + self.front_principal_z_mm])
+        cos_t = b / ops.xp.sqrt(b * b + ops.sum_last(xy * xy))
         weight = (math.pi / 4.0) * cos_t**4 / self.working_f_number**2
-        return CameraRays(origin, d, weight, np.ones(weight.shape, bool))
+        return CameraRays(origin, d, weight, weight >= 0)
 
 
 def _from_approx(par: ParaxialData, thick: bool) -> ThickLensModel:

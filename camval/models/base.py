@@ -16,10 +16,13 @@ first vertex at z = 0, mm):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+
+from camval.backend import get_ops
 
 __all__ = ["CameraRays", "LensModel", "disk_sample"]
 
@@ -56,24 +59,29 @@ class LensModel(Protocol):
         ...
 
 
-def disk_sample(u: np.ndarray, radius_mm: Any) -> tuple[np.ndarray, np.ndarray]:
+def disk_sample(u: Any, radius_mm: Any) -> tuple[Any, Any]:
     """Map [0, 1)² samples to a disk, area-preserving (Shirley-Chiu concentric map).
 
     Parameters
     ----------
-    u : ndarray of shape (..., 2)
+    u : array of shape (..., 2)
+        numpy or torch.
     radius_mm : float
 
     Returns
     -------
-    x, y : ndarray of shape (...)
+    x, y : arrays of shape (...)
     """
+    ops = get_ops(u)
+    xp = ops.xp
     a = 2.0 * u[..., 0] - 1.0
     b = 2.0 * u[..., 1] - 1.0
-    use_a = np.abs(a) > np.abs(b)
-    safe_a = np.where(a == 0, 1.0, a)
-    safe_b = np.where(b == 0, 1.0, b)
-    r = np.where(use_a, a, b)
-    phi = np.where(use_a, (np.pi / 4) * (b / safe_a), (np.pi / 2) - (np.pi / 4) * (a / safe_b))
-    r = np.where((a == 0) & (b == 0), 0.0, r)
-    return radius_mm * r * np.cos(phi), radius_mm * r * np.sin(phi)
+    use_a = xp.abs(a) > xp.abs(b)
+    safe_a = ops.where(a == 0, 1.0, a)
+    safe_b = ops.where(b == 0, 1.0, b)
+    r = ops.where(use_a, a, b)
+    phi = ops.where(
+        use_a, (math.pi / 4) * (b / safe_a), (math.pi / 2) - (math.pi / 4) * (a / safe_b)
+    )
+    r = ops.where((a == 0) & (b == 0), 0.0, r)
+    return radius_mm * r * xp.cos(phi), radius_mm * r * xp.sin(phi)

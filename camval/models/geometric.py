@@ -13,9 +13,11 @@ pupil-integrated irradiance per unit radiance of DESIGN.md; dead rays weigh 0.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from camval.backend import get_ops
 from camval.models.base import CameraRays
 from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
@@ -51,40 +53,49 @@ class GeometricModel:
     fused: bool = False
     fresnel: bool = False
 
-    def _box(self, r: np.ndarray) -> np.ndarray:
+    def _box(self, r: Any) -> Any:
         """Union of the bounds at the two table radii around each film radius."""
-        i = np.clip(np.searchsorted(self.radii_mm, r) - 1, 0, len(self.radii_mm) - 2)
-        a, b = self.bounds[i], self.bounds[i + 1]
+        ops = get_ops(r)
+        radii = ops.to_backend(self.radii_mm, like=r)
+        table = ops.to_backend(self.bounds, like=r)
+        i = ops.clip(ops.searchsorted(radii, r) - 1, 0, len(self.radii_mm) - 2)
+        a, b = table[i], table[i + 1]
         empty_a = (a[..., 1] <= a[..., 0])[..., None]
         empty_b = (b[..., 1] <= b[..., 0])[..., None]
-        a = np.where(empty_a, b, a)
-        b = np.where(empty_b, a, b)
-        lo = np.minimum(a[..., [0, 2]], b[..., [0, 2]])
-        hi = np.maximum(a[..., [1, 3]], b[..., [1, 3]])
-        return np.stack([lo[..., 0], hi[..., 0], lo[..., 1], hi[..., 1]], axis=-1)
+        a = ops.where(empty_a, b, a)
+        b = ops.where(empty_b, a, b)
+        xp = ops.xp
+        return ops.stack_last(
+            [
+                xp.minimum(a[..., 0], b[..., 0]),
+                xp.maximum(a[..., 1], b[..., 1]),
+                xp.minimum(a[..., 2], b[..., 2]),
+                xp.maximum(a[..., 3], b[..., 3]),
+            ]
+        )
 
     def generate_rays(
-        self,
-        film_xy_mm: np.ndarray,
-        pupil_u: np.ndarray,
-        *,
-        wavelength_nm: float | np.ndarray | None = None,
+        self, film_xy_mm: Any, pupil_u: Any, *, wavelength_nm: float | np.ndarray | None = None
     ) -> CameraRays:
-        """Trace film samples out of the front of the lens.
+        """Trace film samples out of the front of the lens (numpy or torch arrays).
 
         ``wavelength_nm`` may be one per sample (spectral rendering).
         """
         lam = self.paraxial.wavelength_nm if wavelength_nm is None else wavelength_nm
-        xy = np.asarray(film_xy_mm, dtype=float)
-        u = np.asarray(pupil_u, dtype=float)
-        shape = np.broadcast_shapes(xy.shape, u.shape)
-        xy, u = np.broadcast_to(xy, shape), np.broadcast_to(u, shape)
-        r = np.hypot(xy[..., 0], xy[..., 1])
-        if np.any(r > self.radii_mm[-1] * (1 + 1e-12)):
+        ops = get_ops(film_xy_mm, pupil_u)
+        if ops.name == "numpy":
+            film_xy_mm, pupil_u = (
+                np.asarray(film_xy_mm, dtype=float),
+                np.asarray(pupil_u, dtype=float),
+            )
+        shape = tuple(np.broadcast_shapes(tuple(film_xy_mm.shape), tuple(pupil_u.shape)))
+        xy, u = ops.broadcast_to(film_xy_mm, shape), ops.broadcast_to(pupil_u, shape)
+        r = ops.xp.hypot(xy[..., 0], xy[..., 1])
+        if float(r.max()) > self.radii_mm[-1] * (1 + 1e-12):
             from camval.errors import CamvalError
 
             raise CamvalError(
-                f"film point at radius {r.max():.4g} mm is beyond the model's bounds table "
+                f"film point at radius {float(r.max()):.4g} mm is beyond the model's bounds table "
                 f"({self.radii_mm[-1]:.4g} mm); build the model with a larger max_film_radius_mm"
             )
         box = self._box(r)
@@ -92,20 +103,22 @@ class GeometricModel:
         by = box[..., 2] + u[..., 1] * (box[..., 3] - box[..., 2])
         area = (box[..., 1] - box[..., 0]) * (box[..., 3] - box[..., 2])
         # rotate the box from the film point's azimuth 0 to its azimuth
-        c = np.where(r > 0, xy[..., 0] / np.where(r > 0, r, 1.0), 1.0)
-        s = np.where(r > 0, xy[..., 1] / np.where(r > 0, r, 1.0), 0.0)
-        plane = np.stack([c * bx - s * by, s * bx + c * by], axis=-1)
+        safe = ops.where(r > 0, r, 1.0)
+        c = ops.where(r > 0, xy[..., 0] / safe, 1.0)
+        s = ops.where(r > 0, xy[..., 1] / safe, 0.0)
+        plane = ops.stack_last([c * bx - s * by, s * bx + c * by])
+        use_fused = self.fused and ops.name == "numpy"
         out, d = rear_plane_rays(
             self.geometry,
             self.paraxial,
             xy,
             plane,
             wavelength_nm=lam,
-            fused=self.fused,
+            fused=use_fused,
             fresnel=self.fresnel,
         )
         alive = out.alive & (area > 0)
-        weight = np.where(alive, rear_plane_weight(self.geometry, self.paraxial, area, d), 0.0)
+        weight = ops.where(alive, rear_plane_weight(self.geometry, self.paraxial, area, d), 0.0)
         if self.fresnel:
             weight = weight * out.transmittance
         return CameraRays(out.origin, out.direction, weight, alive)

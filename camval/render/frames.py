@@ -12,8 +12,9 @@
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Any
 
+from camval.backend import get_ops
 from camval.sensor.spec import SensorModel
 
 __all__ = [
@@ -25,30 +26,34 @@ __all__ = [
 ]
 
 
-def cam_from_lens(p_lens: np.ndarray, z_ep_mm: float) -> np.ndarray:
-    """Points (..., 3) from the lens frame to the camera frame."""
-    return np.stack([p_lens[..., 0], -p_lens[..., 1], z_ep_mm - p_lens[..., 2]], axis=-1)
+def _stack(parts: list[Any]) -> Any:
+    return get_ops(*parts).stack_last(parts)
 
 
-def lens_from_cam(p_cam: np.ndarray, z_ep_mm: float) -> np.ndarray:
+def cam_from_lens(p_lens: Any, z_ep_mm: float) -> Any:
+    """Points (..., 3) from the lens frame to the camera frame (numpy or torch)."""
+    return _stack([p_lens[..., 0], -p_lens[..., 1], z_ep_mm - p_lens[..., 2]])
+
+
+def lens_from_cam(p_cam: Any, z_ep_mm: float) -> Any:
     """Points (..., 3) from the camera frame to the lens frame."""
-    return np.stack([p_cam[..., 0], -p_cam[..., 1], z_ep_mm - p_cam[..., 2]], axis=-1)
+    return _stack([p_cam[..., 0], -p_cam[..., 1], z_ep_mm - p_cam[..., 2]])
 
 
-def dir_cam_from_lens(d_lens: np.ndarray) -> np.ndarray:
+def dir_cam_from_lens(d_lens: Any) -> Any:
     """Directions (..., 3) from the lens frame to the camera frame."""
-    return np.stack([d_lens[..., 0], -d_lens[..., 1], -d_lens[..., 2]], axis=-1)
+    return _stack([d_lens[..., 0], -d_lens[..., 1], -d_lens[..., 2]])
 
 
-def pixel_from_film(xy_mm: np.ndarray, sensor: SensorModel) -> np.ndarray:
+def pixel_from_film(xy_mm: Any, sensor: SensorModel) -> Any:
     """Film points (..., 2), lens frame, to pixel coordinates (..., 2)."""
     cu, cv = sensor.principal_point_px
     pitch = sensor.pixel_pitch_mm
-    return np.stack([cu - xy_mm[..., 0] / pitch, cv + xy_mm[..., 1] / pitch], axis=-1)
+    return _stack([cu - xy_mm[..., 0] / pitch, cv + xy_mm[..., 1] / pitch])
 
 
-def film_from_pixel(uv: np.ndarray, sensor: SensorModel) -> np.ndarray:
+def film_from_pixel(uv: Any, sensor: SensorModel) -> Any:
     """Pixel coordinates (..., 2) to film points (..., 2), lens frame, mm."""
     cu, cv = sensor.principal_point_px
     pitch = sensor.pixel_pitch_mm
-    return np.stack([(cu - uv[..., 0]) * pitch, (uv[..., 1] - cv) * pitch], axis=-1)
+    return _stack([(cu - uv[..., 0]) * pitch, (uv[..., 1] - cv) * pitch])

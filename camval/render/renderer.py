@@ -15,9 +15,11 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from camval.backend import get_ops, to_numpy
 from camval.errors import CamvalError
 from camval.models.base import LensModel
 from camval.optics.paraxial import ParaxialData
@@ -48,23 +50,29 @@ class _Scene:
     pose: Pose | None
     z_ep_mm: float
 
-    def radiance(self, origin_lens: np.ndarray, direction_lens: np.ndarray) -> np.ndarray:
+    def radiance(self, origin_lens: Any, direction_lens: Any) -> Any:
+        """Radiance along rays (lens frame, toward the scene), numpy or torch."""
+        ops = get_ops(origin_lens, direction_lens)
         d = dir_cam_from_lens(direction_lens)
         if isinstance(self.target, FlatField):
-            out = np.full(d.shape[:-1], self.target.radiance_W_m2_sr)
+            out = 0.0 * d[..., 2] + self.target.radiance_W_m2_sr
             if self.target.black_patch_deg is not None:
                 cos_patch = math.cos(math.radians(self.target.black_patch_deg))
-                out = np.where(d[..., 2] >= cos_patch, 0.0, out)
+                out = ops.where(d[..., 2] >= cos_patch, 0.0, out)
             return out
         o = cam_from_lens(origin_lens, self.z_ep_mm)
-        r, t = self.pose.R, self.pose.t_mm
-        n = r[:, 2]
-        denom = d @ n
-        s = ((t - o) @ n) / np.where(denom != 0, denom, 1.0)
+        # plain floats: a numpy scalar on the left of a torch tensor would make numpy
+        r, t = self.pose.R.tolist(), self.pose.t_mm.tolist()
+        n = [r[0][2], r[1][2], r[2][2]]
+        denom = d[..., 0] * n[0] + d[..., 1] * n[1] + d[..., 2] * n[2]
+        gap = (t[0] - o[..., 0]) * n[0] + (t[1] - o[..., 1]) * n[1] + (t[2] - o[..., 2]) * n[2]
+        s = gap / ops.where(denom != 0, denom, 1.0)
         hit = (denom != 0) & (s > 0)
-        p_board = (o + s[..., None] * d - t) @ r
-        lum = self.target.radiance(p_board[..., 0], p_board[..., 1])
-        return np.where(
+        q = [o[..., k] + s * d[..., k] - t[k] for k in range(3)]
+        bx = q[0] * r[0][0] + q[1] * r[1][0] + q[2] * r[2][0]
+        by = q[0] * r[0][1] + q[1] * r[1][1] + q[2] * r[2][1]
+        lum = self.target.radiance(bx, by)
+        return ops.where(
             hit, lum, self.target.white_radiance_W_m2_sr * self.target.background_reflectance
         )
 
@@ -81,6 +89,7 @@ def film_irradiance(
     tile_samples: int = 2_000_000,
     progress: bool = False,
     fused: bool | None = None,
+    device: str | None = None,
 ) -> np.ndarray:
     """Scene irradiance on each pixel (before transmittance and flare), W/m².
 
@@ -101,8 +110,12 @@ def film_irradiance(
     progress : bool
         Print a progress bar on stderr.
     fused : bool, optional
-        Use the fused numba kernel (default: when numba is installed and the
-        target is a checkerboard or a flat field). Both paths compute the same.
+        Use the fused numba kernel (default: when numba is installed, the target
+        is a checkerboard or a flat field and no ``device`` is named). Both paths
+        compute the same.
+    device : str, optional
+        Render on torch on this device (``"cpu"``, ``"cuda"``, ``"cuda:1"``), in
+        float64; the result comes back as numpy.
 
     Returns
     -------
@@ -118,24 +131,39 @@ def film_irradiance(
     if fused is None:
         from camval.render.fused import fused_render_available
 
-        fused = fused_render_available() and isinstance(target, Checkerboard | FlatField)
+        fused = (
+            device is None
+            and fused_render_available()
+            and isinstance(target, Checkerboard | FlatField)
+        )
+    if fused and device is not None:
+        raise RenderError("the fused kernel runs on the CPU with numpy; drop device= or fused=True")
     if fused:
         return _fused(model, target, pose, sensor, pattern, shifts, par.entrance_pupil_z_mm)
+    if device is not None:
+        ops = get_ops(backend="torch")
+        like = ops.xp.zeros(1, dtype=ops.xp.float64, device=device)
+    else:
+        ops = get_ops(backend="numpy")
+        like = np.zeros(1)
+    pattern_b = ops.to_backend(pattern, like=like)
     out = np.zeros((h, w))
     rows_per_tile = max(1, tile_samples // (w * spp))
-    cols = np.arange(w, dtype=float)
+    cols = ops.to_backend(np.arange(w, dtype=float), like=like)
     for r0 in range(0, h, rows_per_tile):
         r1 = min(h, r0 + rows_per_tile)
-        rows = np.arange(r0, r1, dtype=float)
+        rows = ops.to_backend(np.arange(r0, r1, dtype=float), like=like)
         # samples: (rows, cols, spp, 4), shifted per pixel, wrapped into [0, 1)
-        smp = (pattern[None, None, :, :] + shifts[r0:r1, :, None, :]) % 1.0
+        smp = (
+            pattern_b[None, None, :, :] + ops.to_backend(shifts[r0:r1], like=like)[:, :, None, :]
+        ) % 1.0
         u = cols[None, :, None] + smp[..., 0] - 0.5
         v = rows[:, None, None] + smp[..., 1] - 0.5
-        film = film_from_pixel(np.stack([u, v], axis=-1), sensor)
+        film = film_from_pixel(ops.stack_last([u + 0.0 * v, v + 0.0 * u]), sensor)
         rays = model.generate_rays(film, smp[..., 2:4])
         lum = scene.radiance(rays.origin, rays.direction)
-        e = np.where(rays.alive, rays.weight * lum, 0.0)
-        out[r0:r1] = e.mean(axis=-1)
+        e = ops.where(rays.alive, rays.weight * lum, 0.0)
+        out[r0:r1] = to_numpy(ops.mean_last(e))
         if progress:
             done = r1 / h
             bar = "#" * int(30 * done)

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from camval.backend import get_ops
 from camval.errors import CamvalError
 from camval.resources import data_dir
 
@@ -83,16 +84,17 @@ class Checkerboard:
 
     def reflectance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Reflectance at board points, shape of the inputs."""
+        ops = get_ops(x_mm, y_mm)
         cols, rows = self.inner_corners
         s = self.square_size_mm
-        i = np.floor(x_mm / s)
-        j = np.floor(y_mm / s)
+        i = ops.xp.floor(x_mm / s)
+        j = ops.xp.floor(y_mm / s)
         in_squares = (i >= -1) & (i <= cols - 1) & (j >= -1) & (j <= rows - 1)
         black = ((i + j) % 2 == 0) & in_squares
         x0, x1, y0, y1 = self.extent_mm
         on_board = (x_mm >= x0) & (x_mm <= x1) & (y_mm >= y0) & (y_mm <= y1)
-        out = np.where(black, self.reflectance_black, self.reflectance_white)
-        return np.where(on_board, out, self.background_reflectance)
+        out = ops.where(black, self.reflectance_black, self.reflectance_white)
+        return ops.where(on_board, out, self.background_reflectance)
 
     def radiance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Radiance (W m⁻² sr⁻¹) at board points."""
@@ -147,31 +149,34 @@ class CharucoBoard:
 
     def reflectance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Reflectance at board points."""
+        ops = get_ops(x_mm, y_mm)
         bits, cells = self._bits()
+        if ops.name == "torch":
+            bits = ops.xp.as_tensor(bits, device=x_mm.device)
         cx, cy = self.squares
         s, ms = self.square_size_mm, self.marker_size_mm
         # board coordinates from the top-left of the squares
         bx, by = x_mm + s, y_mm + s
-        i = np.floor(bx / s).astype(int)
-        j = np.floor(by / s).astype(int)
+        i = ops.floor_int(bx / s)
+        j = ops.floor_int(by / s)
         inside = (i >= 0) & (i < cx) & (j >= 0) & (j < cy)
         black_sq = ((i + j) % 2 == 0) & inside
-        out = np.where(black_sq, self.reflectance_black, self.reflectance_white)
+        out = ops.where(black_sq, self.reflectance_black, self.reflectance_white)
         # markers in the white squares, numbered row by row
         white_index = (j * cx + i) // 2
         lx = bx - i * s - (s - ms) / 2
         ly = by - j * s - (s - ms) / 2
         in_marker = inside & ~black_sq & (lx >= 0) & (lx < ms) & (ly >= 0) & (ly < ms)
-        ci = np.clip((lx / ms * cells).astype(int), 0, cells - 1)
-        cj = np.clip((ly / ms * cells).astype(int), 0, cells - 1)
-        k = np.clip(white_index, 0, len(bits) - 1)
+        ci = ops.clip(ops.floor_int(lx / ms * cells), 0, cells - 1)
+        cj = ops.clip(ops.floor_int(ly / ms * cells), 0, cells - 1)
+        k = ops.clip(white_index, 0, len(bits) - 1)
         white_bit = bits[k, cj, ci]
-        out = np.where(
-            in_marker, np.where(white_bit, self.reflectance_white, self.reflectance_black), out
+        out = ops.where(
+            in_marker, ops.where(white_bit, self.reflectance_white, self.reflectance_black), out
         )
         m = self.margin_mm
         on_board = (bx >= -m) & (bx <= cx * s + m) & (by >= -m) & (by <= cy * s + m)
-        return np.where(on_board, out, self.background_reflectance)
+        return ops.where(on_board, out, self.background_reflectance)
 
     def radiance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Radiance (W m⁻² sr⁻¹) at board points."""
@@ -208,17 +213,18 @@ class CircleGrid:
 
     def reflectance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Reflectance at board points."""
+        ops = get_ops(x_mm, y_mm)
         centres = self.corners_mm
         r2 = (self.diameter_mm / 2) ** 2
-        inside = np.zeros(np.shape(x_mm), bool)
+        inside = x_mm != x_mm  # all False, same library and device
         for cx, cy, _ in centres:
-            inside |= (x_mm - cx) ** 2 + (y_mm - cy) ** 2 <= r2
+            inside = inside | ((x_mm - cx) ** 2 + (y_mm - cy) ** 2 <= r2)
         x0, y0 = centres[:, 0].min(), centres[:, 1].min()
         x1, y1 = centres[:, 0].max(), centres[:, 1].max()
         m = self.margin_mm + self.diameter_mm
         on_board = (x_mm >= x0 - m) & (x_mm <= x1 + m) & (y_mm >= y0 - m) & (y_mm <= y1 + m)
-        out = np.where(inside, self.reflectance_black, self.reflectance_white)
-        return np.where(on_board, out, self.background_reflectance)
+        out = ops.where(inside, self.reflectance_black, self.reflectance_white)
+        return ops.where(on_board, out, self.background_reflectance)
 
     def radiance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
         """Radiance (W m⁻² sr⁻¹) at board points."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from camval.backend import get_ops
 from camval.optics.paraxial import ParaxialData
 from camval.trace.tracer import LensGeometry, TraceResult, trace_rays
 
@@ -45,13 +46,20 @@ def rear_plane_rays(
         The rays' unit directions leaving the film.
     """
     lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
-    film = np.asarray(film_xy_mm, dtype=float)
-    plane = np.asarray(plane_xy_mm, dtype=float)
-    film, plane = np.broadcast_arrays(film, plane)
+    ops = get_ops(film_xy_mm, plane_xy_mm)
+    if ops.name == "numpy":
+        film_xy_mm, plane_xy_mm = (
+            np.asarray(film_xy_mm, dtype=float),
+            np.asarray(plane_xy_mm, dtype=float),
+        )
+    shape = tuple(np.broadcast_shapes(tuple(film_xy_mm.shape), tuple(plane_xy_mm.shape)))
+    film, plane = ops.broadcast_to(film_xy_mm, shape), ops.broadcast_to(plane_xy_mm, shape)
     dz = g.vertex_z_mm[-1] - par.image_plane_z_mm
-    d = np.concatenate([plane - film, np.full((*film.shape[:-1], 1), dz)], axis=-1)
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    o = np.concatenate([film, np.full((*film.shape[:-1], 1), par.image_plane_z_mm)], axis=-1)
+    d = ops.stack_last(
+        [plane[..., 0] - film[..., 0], plane[..., 1] - film[..., 1], 0.0 * film[..., 0] + dz]
+    )
+    d = d / ops.norm_last(d)
+    o = ops.stack_last([film[..., 0], film[..., 1], 0.0 * film[..., 0] + par.image_plane_z_mm])
     if fused and not fresnel and np.ndim(lam) == 0:
         from camval.trace.fused import trace_rays_fused
 

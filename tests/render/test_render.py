@@ -382,3 +382,25 @@ def test_fresnel_per_ray():
     # reflect more: the centre loses a little more than at normal incidence
     assert t0 * 0.99 < ratio[20, 30] < t0
     assert np.all(ratio < t0)
+
+
+@pytest.mark.parametrize(
+    "target_name",
+    ["checkerboard_9x6_20mm", "charuco_6x8_20mm", "circles_4x11_asym", "flat_field_black_patch"],
+)
+def test_torch_device_render_matches_numpy(target_name):
+    pytest.importorskip("torch")
+    p = load_lens("dgauss.50mm")
+    par = paraxial_analysis(p, f_number=4.0, focus_mm=900.0)
+    target = load_target(target_name)
+    pose = None if target.kind == "flat_field" else fronto_pose(target, 7, 500.0)
+    tiny = SensorModel(width_px=48, height_px=36, pixel_pitch_um=400.0)
+    for kind in ("pinhole", "thin", "thick", "geometric"):
+        m = make_model(
+            kind, p, f_number=4.0, focus_mm=900.0, max_film_radius_mm=tiny.half_diagonal_mm * 1.01
+        )
+        ref = film_irradiance(m, par, target, pose, tiny, spp=4, seed=2, fused=False)
+        on_torch = film_irradiance(m, par, target, pose, tiny, spp=4, seed=2, device="cpu")
+        assert isinstance(on_torch, np.ndarray)
+        # same samples and formulas; torch may round an operation one ulp differently
+        assert np.max(np.abs(on_torch - ref)) <= 1e-9 * ref.max(), kind
