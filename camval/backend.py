@@ -15,7 +15,7 @@ import numpy as np
 
 from camval.errors import CamvalError
 
-__all__ = ["ArrayOps", "BackendError", "get_ops", "to_numpy"]
+__all__ = ["ArrayOps", "BackendError", "broadcast_inputs", "get_ops", "to_numpy"]
 
 
 class BackendError(CamvalError, TypeError):
@@ -154,6 +154,19 @@ def get_ops(*arrays: Any, backend: str | None = None) -> ArrayOps:
     if name != "numpy":
         raise BackendError(f"unknown backend {name!r}; use 'numpy' or 'torch'")
     return ArrayOps("numpy", np)
+
+
+def broadcast_inputs(*arrays: Any) -> tuple[ArrayOps, list[Any]]:
+    """Return the arrays' operations and the arrays broadcast to one shape.
+
+    numpy inputs (or array-likes) become float64 arrays; torch tensors stay as they
+    are (dtype and device kept).
+    """
+    ops = get_ops(*arrays)
+    if ops.name == "numpy":
+        arrays = tuple(np.asarray(a, dtype=float) for a in arrays)
+    shape = tuple(np.broadcast_shapes(*(tuple(a.shape) for a in arrays)))
+    return ops, [ops.broadcast_to(a, shape) for a in arrays]
 
 
 def to_numpy(a: Any) -> np.ndarray:

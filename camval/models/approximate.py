@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from camval.backend import get_ops
+from camval.backend import broadcast_inputs, get_ops
 from camval.models.base import CameraRays, disk_sample
 from camval.optics.approx import thick_lens, thin_lens
 from camval.optics.paraxial import ParaxialData
@@ -124,14 +124,7 @@ class ThickLensModel:
         self, film_xy_mm: np.ndarray, pupil_u: np.ndarray, *, wavelength_nm: float | None = None
     ) -> CameraRays:
         """Rays from aperture samples toward the conjugate of each film point."""
-        ops = get_ops(film_xy_mm, pupil_u)
-        if ops.name == "numpy":
-            film_xy_mm, pupil_u = (
-                np.asarray(film_xy_mm, dtype=float),
-                np.asarray(pupil_u, dtype=float),
-            )
-        shape = tuple(np.broadcast_shapes(tuple(film_xy_mm.shape), tuple(pupil_u.shape)))
-        xy, u = ops.broadcast_to(film_xy_mm, shape), ops.broadcast_to(pupil_u, shape)
+        ops, (xy, u) = broadcast_inputs(film_xy_mm, pupil_u)
         ax, ay = disk_sample(u, self.aperture_radius_mm)
         b = self.image_distance_mm
         # chief direction: from the film point through H', continuing from H (nodal points)

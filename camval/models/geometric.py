@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from camval.backend import get_ops
+from camval.backend import broadcast_inputs, get_ops
 from camval.models.base import CameraRays
 from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
@@ -82,14 +82,7 @@ class GeometricModel:
         ``wavelength_nm`` may be one per sample (spectral rendering).
         """
         lam = self.paraxial.wavelength_nm if wavelength_nm is None else wavelength_nm
-        ops = get_ops(film_xy_mm, pupil_u)
-        if ops.name == "numpy":
-            film_xy_mm, pupil_u = (
-                np.asarray(film_xy_mm, dtype=float),
-                np.asarray(pupil_u, dtype=float),
-            )
-        shape = tuple(np.broadcast_shapes(tuple(film_xy_mm.shape), tuple(pupil_u.shape)))
-        xy, u = ops.broadcast_to(film_xy_mm, shape), ops.broadcast_to(pupil_u, shape)
+        ops, (xy, u) = broadcast_inputs(film_xy_mm, pupil_u)
         r = ops.xp.hypot(xy[..., 0], xy[..., 1])
         if float(r.max()) > self.radii_mm[-1] * (1 + 1e-12):
             from camval.errors import CamvalError

@@ -38,8 +38,38 @@ class TargetFileError(CamvalError, ValueError):
     """A target definition that cannot be read or is not physical."""
 
 
+@dataclass(frozen=True, kw_only=True)
+class _PrintedBoard:
+    """What every printed board has: a white border, two reflectances, the lighting.
+
+    Attributes
+    ----------
+    margin_mm : float
+        White border around the pattern.
+    reflectance_black, reflectance_white : float
+    white_radiance_W_m2_sr : float
+        Radiance of a reflectance-1 patch.
+    background_reflectance : float
+        Beyond the board.
+    """
+
+    margin_mm: float = 10.0
+    reflectance_black: float = 0.05
+    reflectance_white: float = 0.9
+    white_radiance_W_m2_sr: float = 100.0
+    background_reflectance: float = 0.2
+
+    def reflectance(self, x_mm: Any, y_mm: Any) -> Any:
+        """Reflectance at board points (numpy or torch), shape of the inputs."""
+        raise NotImplementedError
+
+    def radiance(self, x_mm: Any, y_mm: Any) -> Any:
+        """Radiance (W m⁻² sr⁻¹) at board points."""
+        return self.white_radiance_W_m2_sr * self.reflectance(x_mm, y_mm)
+
+
 @dataclass(frozen=True)
-class Checkerboard:
+class Checkerboard(_PrintedBoard):
     """Chessboard of ``(cols + 1) x (rows + 1)`` squares; the top-left square is black.
 
     Attributes
@@ -48,23 +78,12 @@ class Checkerboard:
     inner_corners : tuple of int
         ``(cols, rows)`` inner corners (OpenCV's pattern size).
     square_size_mm : float
-    margin_mm : float
-        White border around the squares.
-    reflectance_black, reflectance_white : float
-    white_radiance_W_m2_sr : float
-        Radiance of a reflectance-1 patch.
-    background_reflectance : float
-        Outside the board.
+    (and the printed-board attributes of ``_PrintedBoard``)
     """
 
     name: str
     inner_corners: tuple[int, int]
     square_size_mm: float
-    margin_mm: float = 10.0
-    reflectance_black: float = 0.05
-    reflectance_white: float = 0.9
-    white_radiance_W_m2_sr: float = 100.0
-    background_reflectance: float = 0.2
     kind: str = "checkerboard"
 
     @property
@@ -96,13 +115,9 @@ class Checkerboard:
         out = ops.where(black, self.reflectance_black, self.reflectance_white)
         return ops.where(on_board, out, self.background_reflectance)
 
-    def radiance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
-        """Radiance (W m⁻² sr⁻¹) at board points."""
-        return self.white_radiance_W_m2_sr * self.reflectance(x_mm, y_mm)
-
 
 @dataclass(frozen=True)
-class CharucoBoard:
+class CharucoBoard(_PrintedBoard):
     """ChArUco board: a chessboard of ``squares`` with ArUco markers in the white squares.
 
     The layout is OpenCV's ``cv2.aruco.CharucoBoard`` (top-left square black,
@@ -114,11 +129,6 @@ class CharucoBoard:
     square_size_mm: float
     marker_size_mm: float
     dictionary: str = "DICT_4X4_50"
-    margin_mm: float = 10.0
-    reflectance_black: float = 0.05
-    reflectance_white: float = 0.9
-    white_radiance_W_m2_sr: float = 100.0
-    background_reflectance: float = 0.2
     kind: str = "charuco"
 
     @property
@@ -178,13 +188,9 @@ class CharucoBoard:
         on_board = (bx >= -m) & (bx <= cx * s + m) & (by >= -m) & (by <= cy * s + m)
         return ops.where(on_board, out, self.background_reflectance)
 
-    def radiance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
-        """Radiance (W m⁻² sr⁻¹) at board points."""
-        return self.white_radiance_W_m2_sr * self.reflectance(x_mm, y_mm)
-
 
 @dataclass(frozen=True)
-class CircleGrid:
+class CircleGrid(_PrintedBoard):
     """Grid of dark circles on white (symmetric, or OpenCV's asymmetric layout)."""
 
     name: str
@@ -192,11 +198,6 @@ class CircleGrid:
     spacing_mm: float
     diameter_mm: float
     asymmetric: bool = False
-    margin_mm: float = 10.0
-    reflectance_black: float = 0.05
-    reflectance_white: float = 0.9
-    white_radiance_W_m2_sr: float = 100.0
-    background_reflectance: float = 0.2
     kind: str = "circle_grid"
 
     @property
@@ -225,10 +226,6 @@ class CircleGrid:
         on_board = (x_mm >= x0 - m) & (x_mm <= x1 + m) & (y_mm >= y0 - m) & (y_mm <= y1 + m)
         out = ops.where(inside, self.reflectance_black, self.reflectance_white)
         return ops.where(on_board, out, self.background_reflectance)
-
-    def radiance(self, x_mm: np.ndarray, y_mm: np.ndarray) -> np.ndarray:
-        """Radiance (W m⁻² sr⁻¹) at board points."""
-        return self.white_radiance_W_m2_sr * self.reflectance(x_mm, y_mm)
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from camval.backend import get_ops
+from camval.backend import broadcast_inputs
 from camval.optics.paraxial import ParaxialData
 from camval.trace.tracer import LensGeometry, TraceResult, trace_rays
 
@@ -46,14 +46,7 @@ def rear_plane_rays(
         The rays' unit directions leaving the film.
     """
     lam = par.wavelength_nm if wavelength_nm is None else wavelength_nm
-    ops = get_ops(film_xy_mm, plane_xy_mm)
-    if ops.name == "numpy":
-        film_xy_mm, plane_xy_mm = (
-            np.asarray(film_xy_mm, dtype=float),
-            np.asarray(plane_xy_mm, dtype=float),
-        )
-    shape = tuple(np.broadcast_shapes(tuple(film_xy_mm.shape), tuple(plane_xy_mm.shape)))
-    film, plane = ops.broadcast_to(film_xy_mm, shape), ops.broadcast_to(plane_xy_mm, shape)
+    ops, (film, plane) = broadcast_inputs(film_xy_mm, plane_xy_mm)
     dz = g.vertex_z_mm[-1] - par.image_plane_z_mm
     d = ops.stack_last(
         [plane[..., 0] - film[..., 0], plane[..., 1] - film[..., 1], 0.0 * film[..., 0] + dz]
