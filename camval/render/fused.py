@@ -19,6 +19,8 @@ __all__ = ["fused_render_available", "render_kernel"]
 
 try:
     import numba
+
+    from camval.trace.fused import surface_step
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
@@ -136,58 +138,18 @@ def _kernel(  # pragma: no cover - compiled
                     alive = area > 0
                     trans_f = 1.0
                     for kk in range(nsurf):
-                        if not alive:
-                            break
-                        zk, cc_, semi, eta = zs[kk], cs[kk], semis[kk], etas[kk]
-                        pz = z - zk
-                        if cc_ == 0.0:
-                            ok = dz != 0.0
-                            t = -pz / (dz if ok else 1.0)
-                            ok = ok and t >= -1e-9
-                        else:
-                            bq = cc_ * (x * dx + y * dy + pz * dz) - dz
-                            cq = cc_ * (x * x + y * y + pz * pz) - 2.0 * pz
-                            disc = bq * bq - cc_ * cq
-                            qq = -bq - math.copysign(math.sqrt(max(disc, 0.0)), bq)
-                            t1 = cq / (qq if qq != 0.0 else 1.0)
-                            t2 = qq / cc_
-                            ok1 = (
-                                disc >= 0.0
-                                and qq != 0.0
-                                and t1 >= -1e-9
-                                and cc_ * (pz + t1 * dz) < 1.0
-                            )
-                            ok2 = disc >= 0.0 and t2 >= -1e-9 and cc_ * (pz + t2 * dz) < 1.0
-                            t = t1 if (ok1 and (not ok2 or t1 <= t2)) else t2
-                            ok = ok1 or ok2
-                        if not ok:
+                        st, x, y, z, dx, dy, dz, cosi, cost = surface_step(
+                            x, y, z, dx, dy, dz, zs[kk], cs[kk], semis[kk], etas[kk], skip[kk]
+                        )
+                        if st != 0:
                             alive = False
                             break
-                        x += t * dx
-                        y += t * dy
-                        zl = pz + t * dz
-                        z = zl + zk
-                        if x * x + y * y > semi * semi:
-                            alive = False
-                            break
-                        if skip[kk]:
-                            continue
-                        nx, ny, nz = cc_ * x, cc_ * y, cc_ * zl - 1.0
-                        cosi = -(nx * dx + ny * dy + nz * dz)
-                        k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
-                        if k2 < 0.0:
-                            alive = False
-                            break
-                        cost = math.sqrt(k2)
-                        g = eta * cosi - math.copysign(cost, cosi)
-                        if fresnel:
+                        if fresnel and not skip[kk]:
+                            eta = etas[kk]
                             ci = abs(cosi)
                             rs = (eta * ci - cost) / (eta * ci + cost)
                             rp = (ci - eta * cost) / (ci + eta * cost)
                             trans_f *= 1.0 - 0.5 * (rs * rs + rp * rp)
-                        dx = eta * dx + g * nx
-                        dy = eta * dy + g * ny
-                        dz = eta * dz + g * nz
                     if alive:
                         wgt = area * cos_t**4 / (ddz * ddz) * trans_f
                         ox, oy, oz = x, y, z

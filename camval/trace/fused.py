@@ -16,7 +16,9 @@ import numpy as np
 
 from camval.trace.tracer import _AHEAD_MM, ALIVE, CLIPPED, MISSED, TIR, LensGeometry, TraceResult
 
-__all__ = ["fused_available", "trace_rays_fused"]
+__all__ = ["fused_available", "surface_step", "trace_rays_fused"]
+
+surface_step = None  # the compiled one-surface step, shared with the render kernel
 
 try:
     import numba
@@ -29,59 +31,84 @@ def fused_available() -> bool:
     return numba is not None
 
 
+def _surface(x, y, z, dx, dy, dz, zk, c, semi, eta, skip):  # pragma: no cover - compiled
+    """One surface: intersect, clip, refract; branch-free, so loops over it vectorise.
+
+    Returns ``(status, x, y, z, dx, dy, dz, cos_i, cos_t)`` with the state after the
+    surface (meaningful where status is ALIVE) and the cosines of incidence and
+    refraction (for Fresnel). The same arithmetic as the numpy tracer.
+    """
+    # both roots in the stable form; the nearest ahead on the vertex cap
+    pz = z - zk
+    if c == 0.0:
+        ok = dz != 0.0
+        t = -pz / (dz if ok else 1.0)
+        ok = ok and t >= -_AHEAD_MM
+    else:
+        b = c * (x * dx + y * dy + pz * dz) - dz
+        cc = c * (x * x + y * y + pz * pz) - 2.0 * pz
+        disc = b * b - c * cc
+        q = -b - math.copysign(math.sqrt(max(disc, 0.0)), b)
+        t1 = cc / (q if q != 0.0 else 1.0)
+        t2 = q / c
+        ok1 = disc >= 0.0 and q != 0.0 and t1 >= -_AHEAD_MM and c * (pz + t1 * dz) < 1.0
+        ok2 = disc >= 0.0 and t2 >= -_AHEAD_MM and c * (pz + t2 * dz) < 1.0
+        t = t1 if (ok1 and (not ok2 or t1 <= t2)) else t2
+        ok = ok1 or ok2
+    t = t if ok else 0.0
+    x += t * dx
+    y += t * dy
+    zl = pz + t * dz
+    inside = x * x + y * y <= semi * semi
+    # Snell's law with the unit normal (c x, c y, c z - 1)
+    nx, ny, nz = c * x, c * y, c * zl - 1.0
+    cosi = -(nx * dx + ny * dy + nz * dz)
+    k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
+    cost = math.sqrt(max(k2, 0.0))
+    g = eta * cosi - math.copysign(cost, cosi)
+    if skip:
+        k2, g, eta = 1.0, 0.0, 1.0
+    status = (
+        ALIVE
+        if (ok and inside and k2 >= 0.0)
+        else (MISSED if not ok else (CLIPPED if not inside else TIR))
+    )
+    return (
+        status,
+        x,
+        y,
+        zl + zk,
+        eta * dx + g * nx,
+        eta * dy + g * ny,
+        eta * dz + g * nz,
+        cosi,
+        cost,
+    )
+
+
+_step = None if numba is None else numba.njit(inline="always", error_model="numpy")(_surface)
+surface_step = _step
+
+
 def _kernel(
     x, y, z, dx, dy, dz, st, died, zs, cs, semis, etas, skip, order, to_z
 ):  # pragma: no cover - compiled
     # Surfaces outside, rays inside, branch-free selects: the inner loop vectorises.
     n = x.shape[0]
     for k in range(zs.shape[0]):
-        zk, c, semi, eta = zs[k], cs[k], semis[k], etas[k]
-        s2 = semi * semi
+        zk, c, semi, eta, sk = zs[k], cs[k], semis[k], etas[k], skip[k]
         for i in range(n):
-            xi, yi, dxi, dyi, dzi = x[i], y[i], dx[i], dy[i], dz[i]
             alive = st[i] == ALIVE
-            # both roots in the stable form; the nearest ahead on the vertex cap
-            pz = z[i] - zk
-            if c == 0.0:
-                ok = dzi != 0.0
-                t = -pz / (dzi if ok else 1.0)
-                ok = ok and t >= -_AHEAD_MM
-            else:
-                b = c * (xi * dxi + yi * dyi + pz * dzi) - dzi
-                cc = c * (xi * xi + yi * yi + pz * pz) - 2.0 * pz
-                disc = b * b - c * cc
-                q = -b - math.copysign(math.sqrt(max(disc, 0.0)), b)
-                t1 = cc / (q if q != 0.0 else 1.0)
-                t2 = q / c
-                ok1 = disc >= 0.0 and q != 0.0 and t1 >= -_AHEAD_MM and c * (pz + t1 * dzi) < 1.0
-                ok2 = disc >= 0.0 and t2 >= -_AHEAD_MM and c * (pz + t2 * dzi) < 1.0
-                t = t1 if (ok1 and (not ok2 or t1 <= t2)) else t2
-                ok = ok1 or ok2
-            t = t if ok else 0.0
-            xi += t * dxi
-            yi += t * dyi
-            zl = pz + t * dzi
-            inside = xi * xi + yi * yi <= s2
-            # Snell's law with the unit normal (c x, c y, c z - 1)
-            nx, ny, nz = c * xi, c * yi, c * zl - 1.0
-            cosi = -(nx * dxi + ny * dyi + nz * dzi)
-            k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
-            g = eta * cosi - math.copysign(math.sqrt(max(k2, 0.0)), cosi)
-            if skip[k]:
-                k2 = 1.0
-                g = 0.0
-            new = (
-                ALIVE
-                if (ok and inside and k2 >= 0.0)
-                else (MISSED if not ok else (CLIPPED if not inside else TIR))
+            new, xi, yi, zi, dxi, dyi, dzi, _, _ = _step(
+                x[i], y[i], z[i], dx[i], dy[i], dz[i], zk, c, semi, eta, sk
             )
             live = alive and new == ALIVE
             x[i] = xi if alive else x[i]
             y[i] = yi if alive else y[i]
-            z[i] = zl + zk if alive else z[i]
-            dx[i] = eta * dxi + g * nx if live else dx[i]
-            dy[i] = eta * dyi + g * ny if live else dy[i]
-            dz[i] = eta * dzi + g * nz if live else dz[i]
+            z[i] = zi if alive else z[i]
+            dx[i] = dxi if live else dx[i]
+            dy[i] = dyi if live else dy[i]
+            dz[i] = dzi if live else dz[i]
             st[i] = new if alive else st[i]
             died[i] = order[k] if (alive and new != ALIVE) else died[i]
     if not math.isnan(to_z):
