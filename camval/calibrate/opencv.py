@@ -1,0 +1,313 @@
+"""Camera calibration with OpenCV.
+
+Pinhole with Brown-Conrady (5), rational (8) or thin-prism (12) distortion, and the
+Kannala-Brandt fisheye model.
+
+Input is a list of :class:`~camval.detect.checkerboard.Detection` and the board's
+corner coordinates; boards that were not found are carried as per-view results.
+Output is a frozen :class:`CalibrationResult` with the camera matrix, distortion in
+OpenCV's order, reprojection RMS, per-parameter standard deviations
+(``calibrateCameraExtended``), per-view residuals and outlier views.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from camval.detect.checkerboard import Detection
+from camval.errors import CamvalError
+
+__all__ = [
+    "CAMERA_MODELS",
+    "CalibrationError",
+    "CalibrationResult",
+    "ViewResult",
+    "calibrate_opencv",
+]
+
+CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye"]
+CAMERA_MODELS = ("pinhole5", "rational8", "thinprism12", "fisheye")
+_INTRINSIC_NAMES = [
+    "fx",
+    "fy",
+    "cx",
+    "cy",
+    "k1",
+    "k2",
+    "p1",
+    "p2",
+    "k3",
+    "k4",
+    "k5",
+    "k6",
+    "s1",
+    "s2",
+    "s3",
+    "s4",
+    "tx",
+    "ty",
+]
+_N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4}
+
+
+class CalibrationError(CamvalError, RuntimeError):
+    """A calibration that cannot be done: too few views, all views fronto-parallel."""
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """One image in a calibration.
+
+    Attributes
+    ----------
+    image : str
+    found : bool
+    rms_px : float or None
+        Reprojection RMS of the view (None when the board was not found).
+    reason : str
+        Why not found, or why the view is an outlier.
+    outlier : bool
+        RMS above three times the median of the views.
+    """
+
+    image: str
+    found: bool
+    rms_px: float | None
+    reason: str = ""
+    outlier: bool = False
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """A calibrated camera.
+
+    Attributes
+    ----------
+    camera_model : str
+        ``pinhole5``, ``rational8``, ``thinprism12`` or ``fisheye``.
+    image_size : tuple of int
+        (width, height).
+    K : ndarray of shape (3, 3)
+    dist : ndarray of shape (D,)
+        OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6 [s1 s2 s3 s4]]), or the fisheye's
+        (k1 k2 k3 k4).
+    rms_px : float
+        Reprojection RMS over every corner.
+    std : dict of str to float
+        Standard deviation of each intrinsic parameter (empty for fisheye, which
+        OpenCV does not report).
+    views : list of ViewResult
+    rvecs, tvecs : list of ndarray of shape (3,)
+        Pose of each found view (board to camera, mm).
+    solver : str
+    """
+
+    camera_model: str
+    image_size: tuple[int, int]
+    K: np.ndarray
+    dist: np.ndarray
+    rms_px: float
+    std: dict[str, float]
+    views: list[ViewResult]
+    rvecs: list[np.ndarray] = field(repr=False)
+    tvecs: list[np.ndarray] = field(repr=False)
+    solver: str = "opencv"
+
+    @property
+    def fx(self) -> float:
+        """Focal length in x, px."""
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        """Focal length in y, px."""
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        """Principal point x, px."""
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        """Principal point y, px."""
+        return float(self.K[1, 2])
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON document (the ``camval calibrate --json`` keys)."""
+        return {
+            "solver": self.solver,
+            "camera_model": self.camera_model,
+            "image_size": list(self.image_size),
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "camera_matrix": self.K.tolist(),
+            "dist": self.dist.tolist(),
+            "rms_px": self.rms_px,
+            "std": self.std,
+            "views": [
+                {
+                    "image": v.image,
+                    "found": v.found,
+                    "rms_px": v.rms_px,
+                    "reason": v.reason,
+                    "outlier": v.outlier,
+                }
+                for v in self.views
+            ],
+        }
+
+
+def _check_views(obj: list[np.ndarray], img: list[np.ndarray], image_size: tuple[int, int]) -> None:
+    import cv2
+
+    if len(obj) < 3:
+        raise CalibrationError(
+            f"only {len(obj)} view(s) with a detected board; calibration needs at least 3 (10 or more are advised)"
+        )
+    # Zhang's method needs boards that are not all parallel to the image plane:
+    # look at the perspective part of each board-to-image homography
+    tilts = []
+    diag = math.hypot(*image_size)
+    for o, p in zip(obj, img, strict=True):
+        h, _ = cv2.findHomography(o[:, :2], p)
+        if h is None:
+            continue
+        h = h / h[2, 2]
+        size = float(np.ptp(o[:, :2], axis=0).max())
+        scale = float(np.sqrt(abs(np.linalg.det(h[:2, :2]))))
+        tilts.append(max(abs(h[2, 0]), abs(h[2, 1])) * size * diag / max(scale * size, 1e-12))
+    if tilts and max(tilts) < 0.02:
+        raise CalibrationError(
+            "every view shows the board fronto-parallel, so the focal length cannot be told apart "
+            "from the board distance; add views with the board tilted by 15-45°"
+        )
+
+
+def calibrate_opencv(
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    image_size: tuple[int, int],
+    *,
+    camera_model: CameraModel = "pinhole5",
+    fix_aspect: bool = False,
+) -> CalibrationResult:
+    """Calibrate a camera from board detections with OpenCV.
+
+    Parameters
+    ----------
+    detections : list of Detection
+        One per image; those not found are reported, not used.
+    corners_mm : ndarray of shape (N, 3)
+        The board's corners in its frame (z = 0), mm, in the detections' order.
+    image_size : (width, height)
+    camera_model : {"pinhole5", "rational8", "thinprism12", "fisheye"}
+    fix_aspect : bool
+        Keep fx = fy (square pixels).
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than three usable views, all views fronto-parallel, or a solver failure.
+    """
+    import cv2
+
+    if camera_model not in CAMERA_MODELS:
+        raise CalibrationError(
+            f"unknown camera model {camera_model!r}; use one of {', '.join(CAMERA_MODELS)}"
+        )
+    used = [d for d in detections if d.found and len(d.ids) >= 6]
+    obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
+    img = [np.ascontiguousarray(d.corners_px, dtype=np.float64) for d in used]
+    _check_views(obj, img, image_size)
+    w, h = image_size
+    k0 = np.array([[max(w, h), 0, (w - 1) / 2], [0, max(w, h), (h - 1) / 2], [0, 0, 1.0]])
+    std: dict[str, float] = {}
+    try:
+        if camera_model == "fisheye":
+            flags = (
+                cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
+                | cv2.fisheye.CALIB_FIX_SKEW
+                | cv2.fisheye.CALIB_CHECK_COND
+            )
+            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+            rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
+                [o.reshape(-1, 1, 3) for o in obj],
+                [p.reshape(-1, 1, 2) for p in img],
+                (w, h),
+                k0.copy(),
+                np.zeros(4),
+                flags=flags,
+                criteria=crit,
+            )
+            dist = np.asarray(dist).ravel()
+        else:
+            flags = 0
+            if camera_model in ("rational8", "thinprism12"):
+                flags |= cv2.CALIB_RATIONAL_MODEL
+            if camera_model == "thinprism12":
+                flags |= cv2.CALIB_THIN_PRISM_MODEL
+            if fix_aspect:
+                flags |= cv2.CALIB_FIX_ASPECT_RATIO
+            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+            rms, K, dist, rvecs, tvecs, std_int, _, _ = cv2.calibrateCameraExtended(
+                [o.astype(np.float32) for o in obj],
+                [p.astype(np.float32) for p in img],
+                (w, h),
+                None,
+                None,
+                flags=flags,
+                criteria=crit,
+            )
+            nd = _N_DIST[camera_model]
+            dist = np.asarray(dist).ravel()[:nd]
+            names = _INTRINSIC_NAMES[: 4 + nd]
+            std = {
+                n: float(v)
+                for n, v in zip(names, np.asarray(std_int).ravel()[: len(names)], strict=True)
+            }
+    except cv2.error as exc:
+        raise CalibrationError(
+            f"OpenCV could not calibrate ({camera_model}): {exc.err or exc}"
+        ) from None
+    rvecs = [np.asarray(r).ravel() for r in rvecs]
+    tvecs = [np.asarray(t).ravel() for t in tvecs]
+    view_rms = []
+    for o, p, r, t in zip(obj, img, rvecs, tvecs, strict=True):
+        if camera_model == "fisheye":
+            proj, _ = cv2.fisheye.projectPoints(o.reshape(-1, 1, 3), r, t, K, dist)
+        else:
+            proj, _ = cv2.projectPoints(o, r, t, K, np.asarray(dist, dtype=np.float64))
+        view_rms.append(float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - p) ** 2, axis=1)))))
+    median = float(np.median(view_rms))
+    by_name = iter(zip(used, view_rms, strict=True))
+    views, nxt = [], next(by_name, None)
+    for d in detections:
+        if nxt is not None and d is nxt[0]:
+            rv = nxt[1]
+            bad = rv > 3 * median and rv > 0.1
+            views.append(
+                ViewResult(
+                    d.image, True, rv, "reprojection RMS over 3x the median" if bad else "", bad
+                )
+            )
+            nxt = next(by_name, None)
+        else:
+            views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
+    return CalibrationResult(
+        camera_model,
+        (w, h),
+        np.asarray(K, float),
+        np.asarray(dist, float),
+        float(rms),
+        std,
+        views,
+        rvecs,
+        tvecs,
+    )
