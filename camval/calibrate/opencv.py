@@ -257,8 +257,8 @@ def calibrate_opencv(
                 flags |= cv2.CALIB_FIX_ASPECT_RATIO
             crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
             rms, K, dist, rvecs, tvecs, std_int, _, _ = cv2.calibrateCameraExtended(
-                [o.astype(np.float32) for o in obj],
-                [p.astype(np.float32) for p in img],
+                [o.astype(np.float64) for o in obj],
+                [p.astype(np.float64) for p in img],
                 (w, h),
                 None,
                 None,
