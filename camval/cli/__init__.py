@@ -17,7 +17,7 @@ __all__ = ["build_parser", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser with every subcommand registered."""
-    from camval.cli import lens, render
+    from camval.cli import calibrate, lens, render
 
     parser = argparse.ArgumentParser(
         prog="camval",
@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     lens.register(sub)
     render.register(sub)
+    calibrate.register(sub)
     return parser
 
 
