@@ -17,8 +17,10 @@ __all__ = ["write_calibration"]
 def write_calibration(
     result: CalibrationResult, out_dir: Path, *, pixel_pitch_mm: float | None = None
 ) -> tuple[Path, Path]:
-    """Write ``calibration.yaml`` (OpenCV: camera_matrix, distortion_coefficients,
-    image_width, image_height) and ``calibration.json`` into ``out_dir``.
+    """Write ``calibration.yaml`` and ``calibration.json`` into ``out_dir``.
+
+    The YAML is OpenCV FileStorage with ``camera_matrix``, ``distortion_coefficients``,
+    ``image_width`` and ``image_height``.
     """
     import cv2
 
