@@ -29,8 +29,8 @@ __all__ = [
     "calibrate_opencv",
 ]
 
-CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye"]
-CAMERA_MODELS = ("pinhole5", "rational8", "thinprism12", "fisheye")
+CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"]
+CAMERA_MODELS = ("pinhole5", "rational8", "thinprism12", "fisheye", "omnidir")
 _INTRINSIC_NAMES = [
     "fx",
     "fy",
@@ -51,7 +51,7 @@ _INTRINSIC_NAMES = [
     "tx",
     "ty",
 ]
-_N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4}
+_N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4, "omnidir": 4}
 
 
 class CalibrationError(CamvalError, RuntimeError):
@@ -93,8 +93,10 @@ class CalibrationResult:
         (width, height).
     K : ndarray of shape (3, 3)
     dist : ndarray of shape (D,)
-        OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6 [s1 s2 s3 s4]]), or the fisheye's
-        (k1 k2 k3 k4).
+        OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6 [s1 s2 s3 s4]]), the fisheye's
+        (k1 k2 k3 k4), or the omnidirectional model's (k1 k2 p1 p2).
+    xi : float or None
+        The omnidirectional (Mei) model's mirror parameter ξ.
     rms_px : float
         Reprojection RMS over every corner.
     std : dict of str to float
@@ -116,6 +118,7 @@ class CalibrationResult:
     rvecs: list[np.ndarray] = field(repr=False)
     tvecs: list[np.ndarray] = field(repr=False)
     solver: str = "opencv"
+    xi: float | None = None
 
     @property
     def fx(self) -> float:
@@ -150,6 +153,7 @@ class CalibrationResult:
             "camera_matrix": self.K.tolist(),
             "dist": self.dist.tolist(),
             "rms_px": self.rms_px,
+            "xi": self.xi,
             "std": self.std,
             "views": [
                 {
@@ -229,8 +233,34 @@ def calibrate_opencv(
     w, h = image_size
     k0 = np.array([[max(w, h), 0, (w - 1) / 2], [0, max(w, h), (h - 1) / 2], [0, 0, 1.0]])
     std: dict[str, float] = {}
+    xi = None
+    dropped: list[Detection] = []
     try:
-        if camera_model == "fisheye":
+        if camera_model == "omnidir":
+            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-10)
+            rms, K, xi_arr, dist, rvecs, tvecs, idx = cv2.omnidir.calibrate(
+                [o.reshape(1, -1, 3) for o in obj],
+                [p.reshape(1, -1, 2) for p in img],
+                (w, h),
+                None,
+                None,
+                None,
+                cv2.omnidir.CALIB_FIX_SKEW,
+                crit,
+            )
+            xi = float(np.asarray(xi_arr).ravel()[0])
+            dist = np.asarray(dist).ravel()
+            # the omnidirectional initialisation may drop views: carry them as unused
+            kept = sorted(
+                zip(np.asarray(idx).ravel().tolist(), rvecs, tvecs, strict=True), key=lambda q: q[0]
+            )
+            order = [q[0] for q in kept]
+            rvecs, tvecs = [q[1] for q in kept], [q[2] for q in kept]
+            dropped = [used[k] for k in range(len(used)) if k not in order]
+            used = [used[k] for k in order]
+            obj = [obj[k] for k in order]
+            img = [img[k] for k in order]
+        elif camera_model == "fisheye":
             flags = (
                 cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
                 | cv2.fisheye.CALIB_FIX_SKEW
@@ -282,6 +312,15 @@ def calibrate_opencv(
     for o, p, r, t in zip(obj, img, rvecs, tvecs, strict=True):
         if camera_model == "fisheye":
             proj, _ = cv2.fisheye.projectPoints(o.reshape(-1, 1, 3), r, t, K, dist)
+        elif camera_model == "omnidir":
+            proj, _ = cv2.omnidir.projectPoints(
+                o.reshape(1, -1, 3),
+                np.asarray(r, float).reshape(1, 3),
+                np.asarray(t, float).reshape(1, 3),
+                K,
+                xi,
+                dist,
+            )
         else:
             proj, _ = cv2.projectPoints(o, r, t, K, np.asarray(dist, dtype=np.float64))
         view_rms.append(float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - p) ** 2, axis=1)))))
@@ -298,6 +337,10 @@ def calibrate_opencv(
                 )
             )
             nxt = next(by_name, None)
+        elif camera_model == "omnidir" and any(d is q for q in dropped):
+            views.append(
+                ViewResult(d.image, True, None, "not used by the omnidirectional initialisation")
+            )
         else:
             views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
     return CalibrationResult(
@@ -310,4 +353,5 @@ def calibrate_opencv(
         views,
         rvecs,
         tvecs,
+        xi=xi,
     )

@@ -123,9 +123,11 @@ def calibrate_torch(
     from kornia.geometry.camera import distort_points_kannala_brandt
     from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
-    if camera_model not in CAMERA_MODELS:
+    supported = tuple(m for m in CAMERA_MODELS if m != "omnidir")
+    if camera_model not in supported:
         raise CalibrationError(
-            f"unknown camera model {camera_model!r}; use one of {', '.join(CAMERA_MODELS)}"
+            f"the torch solver calibrates {', '.join(supported)}; got {camera_model!r} "
+            "(the omnidirectional model is OpenCV's only)"
         )
     used = [d for d in detections if d.found and len(d.ids) >= 6]
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]

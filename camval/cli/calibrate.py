@@ -16,7 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--target", required=True, help="shipped target name or a target .toml")
     p.add_argument(
         "--camera-model",
-        choices=["pinhole5", "rational8", "thinprism12", "fisheye"],
+        choices=["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"],
         default="pinhole5",
     )
     p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")

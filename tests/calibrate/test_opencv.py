@@ -155,3 +155,42 @@ def test_detection_on_rendered_views_and_order():
     blank = np.zeros((480, 640), np.uint16)
     d = detect_checkerboard(blank, BOARD.inner_corners, name="blank.png")
     assert not d.found and "no 9x6 checkerboard" in d.reason
+
+
+def test_omnidirectional_model_fits_a_fisheye():
+    K = np.array([[500.0, 0, 639.5], [0, 500.0, 479.5], [0, 0, 1]])
+    poses = generate_poses(
+        BOARD, count=15, distance_mm=300, f_eq_mm=10, sensor_size_mm=(25.6, 19.2), seed=1
+    )
+    dets = synthetic(K, np.array([0.05, -0.01, 0.002, -0.0005]), fisheye=True, poses=poses)
+    r = calibrate_opencv(dets, BOARD.corners_mm, SIZE, camera_model="omnidir")
+    assert r.xi is not None and r.xi > 0
+    assert r.rms_px < 0.2  # the noise level: the Mei model represents this fisheye
+    assert r.cx == pytest.approx(639.5, abs=2.0)
+    used = [v for v in r.views if v.rms_px is not None]
+    assert len(used) >= 10
+    assert all(v.found for v in r.views)
+
+
+def test_charuco_partial_views():
+    from camval.detect.checkerboard import detect_charuco
+
+    board = load_target("charuco_6x8_20mm")
+    sensor = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0)
+    T = np.eye(4)
+    T[:3, 3] = [30.0, 0.0, 450.0]  # the board runs off the right and bottom of the frame
+    rs = render_views(
+        load_lens("dgauss.50mm"),
+        board,
+        sensor=sensor,
+        model="pinhole",
+        poses=[Pose(T)],
+        spp=16,
+        noise=False,
+        f_number=8.0,
+    )
+    d = detect_charuco(rs.views[0].dn, board)
+    assert d.found
+    assert 6 <= len(d.ids) < len(board.corners_mm)  # a partial view
+    truth = rs.views[0].corners_px[d.ids]
+    assert np.abs(d.corners_px - truth).max() < 0.3

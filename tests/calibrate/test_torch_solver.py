@@ -69,3 +69,10 @@ def test_parity_with_opencv_fisheye():
 def test_torch_solver_degenerate_sets():
     with pytest.raises(CalibrationError, match="at least 3"):
         calibrate_torch(synthetic(K_TRUE, np.zeros(5), n=2), BOARD.corners_mm, SIZE)
+
+
+def test_torch_solver_refuses_omnidir():
+    with pytest.raises(CalibrationError, match="OpenCV's only"):
+        calibrate_torch(
+            synthetic(K_TRUE, np.zeros(5)), BOARD.corners_mm, SIZE, camera_model="omnidir"
+        )
