@@ -62,8 +62,9 @@ class Detection:
 def load_image(path: str | Path) -> np.ndarray:
     """Read an image as a 2-D array (grey; colour is converted), any bit depth.
 
-    RAW files (.dng, .cr2, .nef, .arw, ...) are read through rawpy as their visible
-    raw data (no demosaicing or brightening).
+    RAW files (.dng, .cr2, .nef, .arw, ...) are read through rawpy and demosaiced
+    linearly at full resolution, without brightening, then averaged to grey (for
+    corner finding; the vignetting fit reads the raw mosaic itself).
     """
     import cv2
 
@@ -77,7 +78,11 @@ def load_image(path: str | Path) -> np.ndarray:
         import rawpy
 
         with rawpy.imread(str(path)) as raw:
-            img = raw.raw_image_visible.astype(np.float64)
+            # linear demosaic at full resolution, no brightening, for corner finding
+            rgb = raw.postprocess(
+                gamma=(1, 1), no_auto_bright=True, output_bps=16, use_camera_wb=True, user_flip=0
+            )
+        img = rgb.astype(np.float64).mean(axis=2)
     else:
         img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if img is None:

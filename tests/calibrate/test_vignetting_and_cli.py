@@ -188,3 +188,38 @@ def test_cli_calibrate_and_vignetting(tmp_path, capsys):
     vdoc = json.loads(capsys.readouterr().out)
     assert {"center_px", "coefficients", "flare_offset", "samples"} <= set(vdoc)
     assert vdoc["flare_offset"] is None and vdoc["samples"][0]["falloff"] == 1.0
+
+
+def test_calibrate_from_raw_dng(tmp_path, capsys):
+    sensor = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0, bayer="RGGB")
+    render_views(
+        load_lens("dgauss.50mm"),
+        load_target("checkerboard_9x6_20mm"),
+        sensor=sensor,
+        model="pinhole",
+        n_poses=6,
+        spp=8,
+        f_number=5.6,
+        out_dir=tmp_path,
+        formats=("dng",),
+        seed=4,
+    )
+    images = sorted(str(p) for p in tmp_path.glob("view_*.dng"))
+    assert (
+        main(
+            [
+                "calibrate",
+                *images,
+                "--target",
+                "checkerboard_9x6_20mm",
+                "--json",
+                "-o",
+                str(tmp_path / "cal"),
+            ]
+        )
+        == 0
+    )
+    doc = json.loads(capsys.readouterr().out)
+    assert all(v["found"] for v in doc["views"])
+    truth = json.loads((tmp_path / "truth.json").read_text())
+    assert doc["fx"] == pytest.approx(truth["f_eq_mm"] / truth["pixel_pitch_mm"], rel=0.01)
