@@ -194,3 +194,14 @@ def test_charuco_partial_views():
     assert 6 <= len(d.ids) < len(board.corners_mm)  # a partial view
     truth = rs.views[0].corners_px[d.ids]
     assert np.abs(d.corners_px - truth).max() < 0.3
+
+
+def test_fisheye_lens_rendered_and_calibrated():
+    sensor = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0)
+    rs = render_views(load_lens("fisheye.10mm"), BOARD, sensor=sensor, model="geometric", n_poses=7, spp=8, seed=5)
+    dets = [detect_checkerboard(v.dn, BOARD.inner_corners, name=str(k)) for k, v in enumerate(rs.views)]
+    assert sum(d.found for d in dets) >= 3
+    r = calibrate_opencv(dets, BOARD.corners_mm, (640, 480), camera_model="fisheye")
+    assert r.rms_px < 0.3
+    assert r.fx == pytest.approx(rs.truth["f_eq_mm"] / sensor.pixel_pitch_mm, rel=0.01)
+    assert (r.cx, r.cy) == pytest.approx(sensor.principal_point_px, abs=3.0)
