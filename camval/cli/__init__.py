@@ -17,7 +17,7 @@ __all__ = ["build_parser", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser with every subcommand registered."""
-    from camval.cli import calibrate, lens, render
+    from camval.cli import calibrate, lens, render, validate
 
     parser = argparse.ArgumentParser(
         prog="camval",
@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     lens.register(sub)
     render.register(sub)
     calibrate.register(sub)
+    validate.register(sub)
     return parser
 
 

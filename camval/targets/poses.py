@@ -114,8 +114,8 @@ def generate_poses(
     """Seeded calibration poses.
 
     The board centre is placed at image positions that cycle through the centre,
-    the four corners and the four edge midpoints of the frame (inset so the board
-    stays in view), at distances within ``±distance_spread`` of ``distance_mm``
+    the four corners and the four edge midpoints of the frame (the printed board
+    kept 2 % inside the frame), at distances within ``±distance_spread`` of ``distance_mm``
     (entrance pupil to board), tilted about x and y by up to ``max_tilt_deg`` and
     rolled by up to 15°. The first view is fronto-parallel at the centre.
 
@@ -148,12 +148,14 @@ def generate_poses(
             r = rotation_xyz_deg(tilt[0], tilt[1], 15.0 * (2 * rng.random() - 1))
         # the board's image (pinhole) with its centre on the axis, then shifted toward
         # the chosen spot as far as the frame allows (5 % inset)
+        # the board's printed area must stay in the frame (2 % inset); its inner
+        # corners then reach as close to the frame's corners as it allows
         pts = (outline - centre) @ r.T + np.array([0.0, 0.0, z])
         img = f_eq_mm * pts[:, :2] / pts[:, 2:3]
         lo, hi = img.min(axis=0), img.max(axis=0)
         sx, sy = spots[k % len(spots)]
-        room_x = 0.45 * w - (hi[0] if sx > 0 else -lo[0])
-        room_y = 0.45 * h - (hi[1] if sy > 0 else -lo[1])
+        room_x = 0.49 * w - (hi[0] if sx > 0 else -lo[0])
+        room_y = 0.49 * h - (hi[1] if sy > 0 else -lo[1])
         ix = sx * max(0.0, room_x)
         iy = sy * max(0.0, room_y)
         c_cam = np.array([ix * z / f_eq_mm, iy * z / f_eq_mm, z])
@@ -162,12 +164,13 @@ def generate_poses(
 
 
 def _outline(target: Target) -> np.ndarray:
-    """Corners of the board's printed area in the board frame, shape (4, 3)."""
-    if hasattr(target, "extent_mm"):
-        x0, x1, y0, y1 = target.extent_mm
-    else:
-        c = target.corners_mm
-        pad = getattr(target, "square_size_mm", getattr(target, "spacing_mm", 0.0))
-        x0, y0 = c[:, 0].min() - pad, c[:, 1].min() - pad
-        x1, y1 = c[:, 0].max() + pad, c[:, 1].max() + pad
+    """Return the part of the board that must stay in the frame, shape (4, 3), board frame.
+
+    The outer squares (or circles) with a quarter square of white around them: the
+    finders need the outer squares' edges, not the whole margin.
+    """
+    c = target.corners_mm
+    pad = 1.25 * getattr(target, "square_size_mm", getattr(target, "spacing_mm", 0.0))
+    x0, y0 = c[:, 0].min() - pad, c[:, 1].min() - pad
+    x1, y1 = c[:, 0].max() + pad, c[:, 1].max() + pad
     return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])

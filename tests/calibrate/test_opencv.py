@@ -80,14 +80,15 @@ def test_fisheye_model():
     poses = generate_poses(
         BOARD, count=15, distance_mm=300, f_eq_mm=10, sensor_size_mm=(25.6, 19.2), seed=1
     )
-    r = calibrate_opencv(
-        synthetic(K, dist, fisheye=True, poses=poses),
-        BOARD.corners_mm,
-        SIZE,
-        camera_model="fisheye",
-    )
+    dets = synthetic(K, dist, fisheye=True, poses=poses)
+    r = calibrate_opencv(dets, BOARD.corners_mm, SIZE, camera_model="fisheye")
     assert r.rms_px < 0.2
-    assert r.fx == pytest.approx(500.0, rel=2e-3) and r.cx == pytest.approx(639.5, abs=1.0)
+    # OpenCV reports no fisheye std; camval's solver does (its parity is tested elsewhere)
+    from camval.calibrate.torch_solver import calibrate_torch
+
+    std = calibrate_torch(dets, BOARD.corners_mm, SIZE, camera_model="fisheye").std
+    for name, true in (("fx", 500.0), ("fy", 500.0), ("cx", 639.5), ("cy", 479.5)):
+        assert abs(getattr(r, name) - true) < 4 * std[name], name
 
 
 def test_missing_boards_are_per_view_results():
@@ -198,8 +199,12 @@ def test_charuco_partial_views():
 
 def test_fisheye_lens_rendered_and_calibrated():
     sensor = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0)
-    rs = render_views(load_lens("fisheye.10mm"), BOARD, sensor=sensor, model="geometric", n_poses=7, spp=8, seed=5)
-    dets = [detect_checkerboard(v.dn, BOARD.inner_corners, name=str(k)) for k, v in enumerate(rs.views)]
+    rs = render_views(
+        load_lens("fisheye.10mm"), BOARD, sensor=sensor, model="geometric", n_poses=7, spp=8, seed=5
+    )
+    dets = [
+        detect_checkerboard(v.dn, BOARD.inner_corners, name=str(k)) for k, v in enumerate(rs.views)
+    ]
     assert sum(d.found for d in dets) >= 3
     r = calibrate_opencv(dets, BOARD.corners_mm, (640, 480), camera_model="fisheye")
     assert r.rms_px < 0.3

@@ -1,0 +1,247 @@
+"""``camval validate``, ``camval check-model``, ``camval compare-real``, ``camval report``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from camval.cli.render import parse_size
+
+__all__ = ["register"]
+
+_IMAGE_SUFFIXES = {
+    ".png",
+    ".tif",
+    ".tiff",
+    ".jpg",
+    ".jpeg",
+    ".npy",
+    ".dng",
+    ".cr2",
+    ".cr3",
+    ".nef",
+    ".arw",
+    ".orf",
+    ".rw2",
+    ".raf",
+}
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add the validation commands."""
+    p = sub.add_parser(
+        "validate", help="render, calibrate and compare a lens with its camera model"
+    )
+    p.add_argument(
+        "lenses", nargs="+", metavar="LENS", help="lens names, files, or folders of lens files"
+    )
+    p.add_argument("--target", default="checkerboard_9x6_20mm")
+    p.add_argument("--poses", type=int, default=15)
+    p.add_argument(
+        "--model", choices=["geometric", "thick", "thin", "pinhole"], default="geometric"
+    )
+    p.add_argument(
+        "--camera-model", choices=["auto", "pinhole5", "rational8", "fisheye"], default="auto"
+    )
+    p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")
+    p.add_argument("--spp", type=int, default=16)
+    p.add_argument("--size", type=parse_size, default=(1280, 960), metavar="WxH")
+    p.add_argument("--pixel-um", type=float, default=20.0)
+    p.add_argument("--f-number", type=float, default=8.0)
+    p.add_argument("--focus-mm", type=float, default=None)
+    p.add_argument("--tolerances", default=None, metavar="FILE")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "-o",
+        "--output",
+        default=None,
+        metavar="DIR",
+        help="report folder (default reports/out/validate)",
+    )
+    p.set_defaults(run=_validate)
+
+    p = sub.add_parser(
+        "check-model", help="compare a claimed camera model with the lens (no rendering)"
+    )
+    p.add_argument("lens", metavar="LENS")
+    p.add_argument("--claimed", required=True, metavar="CAMERA.yaml")
+    p.add_argument("--pixel-um", type=float, default=None)
+    p.add_argument("--focus-mm", type=float, default=None)
+    p.add_argument("--f-number", type=float, default=None)
+    p.add_argument("--tolerances", default=None, metavar="FILE")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("-o", "--output", default=None, metavar="DIR", help="also write a report folder")
+    p.set_defaults(run=_check_model)
+
+    p = sub.add_parser(
+        "compare-real", help="calibrate real captures and compare them with the lens"
+    )
+    p.add_argument("lens", metavar="LENS")
+    p.add_argument("--images", required=True, metavar="DIR")
+    p.add_argument("--flatfield", default=None, metavar="DIR")
+    p.add_argument("--target", required=True)
+    p.add_argument("--pixel-um", type=float, required=True)
+    p.add_argument(
+        "--camera-model", choices=["auto", "pinhole5", "rational8", "fisheye"], default="auto"
+    )
+    p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")
+    p.add_argument("--focus-mm", type=float, default=None)
+    p.add_argument("--f-number", type=float, default=None)
+    p.add_argument("--tolerances", default=None, metavar="FILE")
+    p.add_argument("-o", "--output", default=None, metavar="DIR")
+    p.set_defaults(run=_compare_real)
+
+    p = sub.add_parser("report", help="re-render index.html (and junit.xml) from a report.json")
+    p.add_argument("json_path", metavar="JSON")
+    p.set_defaults(run=_report)
+
+
+def _expand_lenses(items: list[str]) -> list[str]:
+    out = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(
+                str(q) for q in path.iterdir() if q.suffix.lower() in (".toml", ".dat", ".zmx")
+            )
+            if not found:
+                from camval.errors import CamvalError
+
+                raise CamvalError(f"{path}: no lens files (.toml, .dat, .zmx) in this folder")
+            out += found
+        else:
+            out.append(item)
+    return out
+
+
+def _summary(results: list, out_dir: Path) -> int:
+    for r in results:
+        print(f"{r.lens}: {'PASSED' if r.passed else 'FAILED'}")
+        for c in r.comparisons:
+            value = "n/a" if c.value != c.value or c.value in (float("inf"),) else f"{c.value:.4g}"
+            mark = "ok  " if c.passed else "FAIL"
+            print(
+                f"  {mark} {c.name:34s} {value:>10} {c.unit:3s} (tolerance {c.tolerance:.4g})  {c.detail}"
+            )
+    print(f"Wrote {out_dir}/report.json, index.html, junit.xml")
+    return 0 if all(r.passed for r in results) else 1
+
+
+def _default_out(name: str) -> Path:
+    from camval.resources import data_dir
+
+    try:
+        return data_dir("reports") / "out" / name
+    except FileNotFoundError:
+        return Path("reports") / "out" / name
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from camval.report.writer import build_report, write_report
+    from camval.validate.run import validate
+
+    results = []
+    lenses = _expand_lenses(args.lenses)
+    for k, lens in enumerate(lenses):
+        print(f"[{k + 1}/{len(lenses)}] validating {lens} ...", file=sys.stderr, flush=True)
+        results.append(
+            validate(
+                lens,
+                target=args.target,
+                poses=args.poses,
+                model=args.model,
+                camera_model=args.camera_model,
+                solver=args.solver,
+                spp=args.spp,
+                size=args.size,
+                pixel_um=args.pixel_um,
+                f_number=args.f_number,
+                focus_mm=args.focus_mm,
+                tolerances=args.tolerances,
+                seed=args.seed,
+            )
+        )
+    out = Path(args.output) if args.output else _default_out("validate")
+    write_report(build_report(results, command=["camval", *sys.argv[1:]]), out)
+    return _summary(results, out)
+
+
+def _check_model(args: argparse.Namespace) -> int:
+    from camval.cli._output import dumps_json
+    from camval.report.writer import build_report, write_report
+    from camval.validate.run import check_model
+
+    r = check_model(
+        args.lens,
+        args.claimed,
+        pixel_um=args.pixel_um,
+        focus_mm=args.focus_mm,
+        f_number=args.f_number,
+        tolerances=args.tolerances,
+    )
+    report = build_report([r], command=["camval", *sys.argv[1:]], kind="check-model")
+    if args.output:
+        write_report(report, Path(args.output))
+    if args.json:
+        print(dumps_json({k: v for k, v in report.items() if k != "lenses"} | {"lens": r.lens}))
+        return 0 if r.passed else 1
+    for c in r.comparisons:
+        print(
+            f"  {'ok  ' if c.passed else 'FAIL'} {c.name:30s} {c.value:10.4g} {c.unit:3s} (tolerance {c.tolerance:.4g})"
+        )
+    print(f"{r.lens}: {'PASSED' if r.passed else 'FAILED'}")
+    return 0 if r.passed else 1
+
+
+def _compare_real(args: argparse.Namespace) -> int:
+    from camval.errors import CamvalError
+    from camval.report.writer import build_report, write_report
+    from camval.validate.run import compare_real
+
+    def files(folder: str) -> list[Path]:
+        d = Path(folder)
+        if not d.is_dir():
+            raise CamvalError(f"{d}: not a folder of images")
+        found = sorted(q for q in d.iterdir() if q.suffix.lower() in _IMAGE_SUFFIXES)
+        if not found:
+            raise CamvalError(f"{d}: no images (PNG, TIFF, JPEG, .npy, RAW) in this folder")
+        return found
+
+    r = compare_real(
+        args.lens,
+        files(args.images),
+        target=args.target,
+        pixel_um=args.pixel_um,
+        flatfield=files(args.flatfield) if args.flatfield else None,
+        camera_model=args.camera_model,
+        solver=args.solver,
+        focus_mm=args.focus_mm,
+        f_number=args.f_number,
+        tolerances=args.tolerances,
+    )
+    out = Path(args.output) if args.output else _default_out("compare-real")
+    write_report(build_report([r], command=["camval", *sys.argv[1:]], kind="compare-real"), out)
+    return _summary([r], out)
+
+
+def _report(args: argparse.Namespace) -> int:
+    import json
+
+    from camval.errors import CamvalError
+    from camval.render.io import atomic_write_bytes
+    from camval.report.writer import REPORT_SCHEMA, render_html, render_junit
+
+    path = Path(args.json_path)
+    try:
+        report = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CamvalError(f"{path}: cannot read the report ({exc})") from None
+    if report.get("schema") != REPORT_SCHEMA:
+        raise CamvalError(
+            f"{path}: not a camval report (schema {report.get('schema')!r}, expected {REPORT_SCHEMA!r})"
+        )
+    atomic_write_bytes(path.with_name("index.html"), render_html(report).encode())
+    atomic_write_bytes(path.with_name("junit.xml"), render_junit(report).encode())
+    print(f"Wrote {path.with_name('index.html')} and {path.with_name('junit.xml')}")
+    return 0

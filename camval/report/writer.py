@@ -1,0 +1,265 @@
+"""Validation reports: report.json (the source of truth), index.html, junit.xml.
+
+Everything is written into a temporary folder beside the target and renamed into
+place at the end, so a failed run leaves no half-written report. ``render_html``
+rebuilds the HTML from report.json alone (``camval report JSON``).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+import os
+import shutil
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from camval.errors import CamvalError
+
+__all__ = [
+    "REPORT_SCHEMA",
+    "ReportError",
+    "build_report",
+    "render_html",
+    "render_junit",
+    "write_report",
+]
+
+REPORT_SCHEMA = "camval.report/1"
+
+
+class ReportError(CamvalError, RuntimeError):
+    """A report that cannot be written or read."""
+
+
+def _plain(obj: Any) -> Any:
+    """Numpy scalars and arrays to plain Python, non-finite floats to None."""
+    import math
+
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def build_report(
+    results: list[Any], *, command: list[str] | None = None, kind: str = "validate"
+) -> dict[str, Any]:
+    """Return the report document for a list of LensValidation results."""
+    from camval import __version__
+
+    comparisons = [
+        dict(c, lens=r.lens) for r in results for c in (x.as_dict() for x in r.comparisons)
+    ]
+    return _plain(
+        {
+            "schema": REPORT_SCHEMA,
+            "kind": kind,
+            "camval_version": __version__,
+            "created": datetime.now(UTC).isoformat(timespec="seconds"),
+            "command": command if command is not None else sys.argv,
+            "passed": all(r.passed for r in results),
+            "comparisons": comparisons,
+            "lenses": [r.as_dict() for r in results],
+        }
+    )
+
+
+def render_junit(report: dict[str, Any]) -> str:
+    """JUnit XML: one test suite per lens, one test case per comparison."""
+    suites = ET.Element("testsuites", name="camval", tests=str(len(report["comparisons"])))
+    for lens in report["lenses"]:
+        comps = lens["comparisons"]
+        fails = sum(not c["passed"] for c in comps)
+        suite = ET.SubElement(
+            suites, "testsuite", name=lens["lens"], tests=str(len(comps)), failures=str(fails)
+        )
+        for c in comps:
+            case = ET.SubElement(
+                suite, "testcase", classname=f"camval.{lens['lens']}", name=c["name"]
+            )
+            if not c["passed"]:
+                value = "n/a" if c["value"] is None else f"{c['value']:.6g}"
+                f = ET.SubElement(
+                    case,
+                    "failure",
+                    message=f"{c['name']} = {value} {c['unit']} > tolerance {c['tolerance']:.6g}",
+                )
+                f.text = c.get("detail", "")
+    return ET.tostring(suites, encoding="unicode", xml_declaration=True)
+
+
+def _png(fig: Any) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode()
+
+
+def _plots(lens: dict[str, Any]) -> list[tuple[str, str]]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    out = []
+    d = lens["data"]
+    if "distortion" in d:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        f = np.array(d["distortion"]["field_deg"])
+        t = np.array(d["distortion"]["true_px"])
+        m = np.array([np.nan if v is None else v for v in d["distortion"]["model_px"]])
+        ax.plot(f, m - t, label="model - traced chief ray")
+        ax.axhline(0, color="0.6", lw=0.8)
+        ax.set_xlabel("field angle (deg)")
+        ax.set_ylabel("radial difference (px)")
+        ax.set_title("Distortion mapping: calibrated against traced")
+        ax.legend()
+        out.append(("Distortion mapping", _png(fig)))
+    if "projection_difference" in d:
+        uv = np.array(d["projection_difference"]["uv"])
+        diff = np.array(
+            [
+                [np.nan if v is None else v for v in row]
+                for row in d["projection_difference"]["diff"]
+            ]
+        )
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        mag = np.hypot(diff[:, 0], diff[:, 1])
+        sc = ax.scatter(uv[:, 0], uv[:, 1], c=mag, cmap="viridis", s=30)
+        ax.quiver(uv[:, 0], uv[:, 1], diff[:, 0], diff[:, 1], angles="xy", color="w", width=0.002)
+        ax.invert_yaxis()
+        ax.set_aspect("equal")
+        fig.colorbar(sc, ax=ax, label="|difference| (px)")
+        ax.set_title("Projection difference map (after the best small rotation)")
+        out.append(("Projection difference", _png(fig)))
+    if d.get("residuals"):
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        for view in d["residuals"]:
+            uv = np.array(view["uv"])
+            res = np.array(view["residual"])
+            ax.quiver(
+                uv[:, 0],
+                uv[:, 1],
+                res[:, 0],
+                res[:, 1],
+                angles="xy",
+                scale_units="xy",
+                scale=0.01,
+                width=0.002,
+            )
+        ax.invert_yaxis()
+        ax.set_aspect("equal")
+        ax.set_title("Reprojection residuals per view (x100)")
+        out.append(("Residual vectors", _png(fig)))
+    if "falloff" in d:
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        r = d["falloff"]["radius_px"]
+        ax.plot(r, d["falloff"]["relative_illumination"], label="relative illumination (traced)")
+        ax.plot(r, d["falloff"]["fitted"], "--", label="fitted flat-field falloff")
+        ax.plot(r, d["falloff"]["cos4"], ":", label="cos⁴")
+        ax.set_xlabel("radius (px)")
+        ax.set_ylabel("falloff")
+        ax.legend()
+        ax.set_title("Vignetting")
+        out.append(("Falloff", _png(fig)))
+    return out
+
+
+def _lens_drawing(lens: dict[str, Any]) -> str | None:
+    path = (lens.get("settings", {}).get("lens") or {}).get("path")
+    if not path or not Path(path).is_file():
+        return None
+    from camval.optics.library import load_lens
+    from camval.trace.draw import draw_lens
+
+    with tempfile.TemporaryDirectory() as tmp:
+        png = Path(tmp) / "lens.png"
+        draw_lens(load_lens(path), png)
+        return base64.b64encode(png.read_bytes()).decode()
+
+
+def render_html(report: dict[str, Any]) -> str:
+    """Return a self-contained HTML page (plots embedded as PNG) of the report document."""
+    e = html.escape
+    verdict = "PASSED" if report["passed"] else "FAILED"
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>camval report</title>",
+        "<style>body{font-family:sans-serif;max-width:1000px;margin:2em auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ccc;padding:3px 8px}.ok{color:#070}.bad{color:#b00;font-weight:bold}</style></head><body>",
+        f"<h1>camval {e(report['kind'])}: <span class='{'ok' if report['passed'] else 'bad'}'>{verdict}</span></h1>",
+        f"<p>camval {e(report['camval_version'])}, {e(report['created'])}<br>command: <code>{e(' '.join(report['command']))}</code></p>",
+    ]
+    for lens in report["lenses"]:
+        parts.append(
+            f"<h2>{e(lens['lens'])}: <span class='{'ok' if lens['passed'] else 'bad'}'>{'passed' if lens['passed'] else 'failed'}</span></h2>"
+        )
+        parts.append(
+            "<table><tr><th>comparison</th><th>value</th><th>tolerance</th><th>unit</th><th>verdict</th><th>detail</th></tr>"
+        )
+        for c in lens["comparisons"]:
+            value = "n/a" if c["value"] is None else f"{c['value']:.4g}"
+            cls = "ok" if c["passed"] else "bad"
+            parts.append(
+                f"<tr><td>{e(c['name'])}</td><td>{value}</td><td>{c['tolerance']:.4g}</td><td>{e(c['unit'])}</td>"
+                f"<td class='{cls}'>{'pass' if c['passed'] else 'FAIL'}</td><td>{e(c.get('detail', ''))}</td></tr>"
+            )
+        parts.append("</table>")
+        s = lens.get("settings", {})
+        parts.append(
+            f"<p><small>settings: <code>{e(json.dumps({k: v for k, v in s.items() if k != 'calibration'}))}</code></small></p>"
+        )
+        drawing = _lens_drawing(lens)
+        if drawing:
+            parts.append(
+                f"<h3>Lens</h3><img alt='lens drawing' src='data:image/png;base64,{drawing}'>"
+            )
+        for title, png in _plots(lens):
+            parts.append(
+                f"<h3>{e(title)}</h3><img alt='{e(title)}' src='data:image/png;base64,{png}'>"
+            )
+    parts.append("</body></html>")
+    return "\n".join(parts)
+
+
+def write_report(report: dict[str, Any], out_dir: str | Path) -> Path:
+    """Write report.json, index.html and junit.xml into ``out_dir`` atomically."""
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp.chmod(0o755)
+    try:
+        (tmp / "report.json").write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
+        (tmp / "junit.xml").write_text(render_junit(report))
+        (tmp / "index.html").write_text(render_html(report))
+        if out.exists():
+            old = out.with_name(f".{out.name}.old")
+            if old.exists():
+                shutil.rmtree(old)
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out

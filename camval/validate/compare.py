@@ -1,0 +1,121 @@
+"""Compare a camera model (calibrated or claimed) with the prescription-derived truth.
+
+Models are compared by their projections, not their coefficients: where does the
+model put each ray that the real lens images at a pixel. Two such comparisons:
+the radial distortion mapping against the real chief-ray mapping, and a projection
+difference map over a grid of pixels after fitting the small rotation that the
+pose/intrinsics trade-off allows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from camval.validate.truth import LensTruth
+
+__all__ = [
+    "CameraIntrinsics",
+    "distortion_mapping_difference",
+    "project_rays",
+    "projection_difference",
+]
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """A camera model to hold against the lens.
+
+    Attributes
+    ----------
+    camera_model : str
+        ``pinhole5``, ``rational8``, ``thinprism12`` (any OpenCV Brown-Conrady
+        length), ``fisheye`` or ``omnidir``.
+    K : ndarray of shape (3, 3)
+    dist : ndarray of shape (D,)
+    image_size : (width, height)
+    xi : float or None
+        Omnidirectional model parameter.
+    """
+
+    camera_model: str
+    K: np.ndarray
+    dist: np.ndarray
+    image_size: tuple[int, int]
+    xi: float | None = None
+
+
+def project_rays(
+    cam: CameraIntrinsics, rays: np.ndarray, rvec: np.ndarray | None = None
+) -> np.ndarray:
+    """Pixels (N, 2) where the camera model images camera-frame rays (N, 3)."""
+    import cv2
+
+    r = np.zeros(3) if rvec is None else np.asarray(rvec, float)
+    pts = np.ascontiguousarray(rays, dtype=np.float64)
+    if cam.camera_model == "fisheye":
+        out, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), r, np.zeros(3), cam.K, cam.dist)
+    elif cam.camera_model == "omnidir":
+        out, _ = cv2.omnidir.projectPoints(
+            pts.reshape(1, -1, 3), r.reshape(1, 3), np.zeros((1, 3)), cam.K, cam.xi, cam.dist
+        )
+    else:
+        # a pinhole model cannot image rays at or behind 90°: mark them
+        behind = pts[:, 2] <= 1e-9
+        pts = np.where(behind[:, None], np.array([0.0, 0.0, 1.0]), pts)
+        out, _ = cv2.projectPoints(pts, r, np.zeros(3), cam.K, np.asarray(cam.dist, float))
+        out = out.reshape(-1, 2)
+        out[behind] = np.nan
+    return out.reshape(-1, 2)
+
+
+def distortion_mapping_difference(
+    cam: CameraIntrinsics, truth: LensTruth, max_radius_px: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Radial image height of the model against the real chief ray, along +x.
+
+    Returns
+    -------
+    field_rad, true_px, model_px : ndarray of shape (F,)
+        Field angles out to ``max_radius_px`` of true image height, and the true and
+        model radial heights (model measured from its own principal point).
+    """
+    keep = truth.height_px <= max_radius_px
+    th = truth.field_rad[keep]
+    rays = np.stack([np.sin(th), np.zeros_like(th), np.cos(th)], axis=-1)
+    uv = project_rays(cam, rays)
+    model_r = np.hypot(uv[:, 0] - cam.K[0, 2], uv[:, 1] - cam.K[1, 2])
+    return th, truth.height_px[keep], model_r
+
+
+def projection_difference(
+    cam: CameraIntrinsics, truth: LensTruth, grid: tuple[int, int] = (33, 25)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pixel differences over the sensor, after the best small rotation.
+
+    Returns
+    -------
+    uv : ndarray of shape (G, 2)
+        Grid pixels (where the real lens images a ray).
+    diff : ndarray of shape (G, 2)
+        Model pixel minus grid pixel, px (NaN where the model cannot image the ray).
+    rvec : ndarray of shape (3,)
+        The fitted rotation (axis-angle).
+    """
+    from scipy.optimize import least_squares
+
+    w, h = cam.image_size
+    gu, gv = np.meshgrid(np.linspace(0, w - 1, grid[0]), np.linspace(0, h - 1, grid[1]))
+    uv = np.stack([gu.ravel(), gv.ravel()], axis=-1)
+    rays = truth.rays_of_pixels(uv)
+    ok = np.all(np.isfinite(rays), axis=-1)
+    uv, rays = uv[ok], rays[ok]
+
+    def resid(rvec: np.ndarray) -> np.ndarray:
+        d = project_rays(cam, rays, rvec) - uv
+        return np.nan_to_num(d, nan=1e3).ravel()
+
+    sol = least_squares(resid, np.zeros(3), x_scale=1e-3)
+    diff = project_rays(cam, rays, sol.x) - uv
+    return uv, diff, sol.x

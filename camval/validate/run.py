@@ -1,0 +1,607 @@
+"""``camval validate`` and ``camval check-model``: the lens model against the camera model.
+
+``validate`` renders a calibration set (checkerboard views and a flat field)
+through a lens, calibrates it, fits the falloff and compares everything with the
+prescription-derived values of DESIGN.md. ``check_model`` compares a camera model
+someone claims for a lens with the same truth, without rendering.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camval.calibrate.opencv import CalibrationResult, calibrate_opencv
+from camval.calibrate.vignetting import fit_vignetting
+from camval.detect.checkerboard import detect_checkerboard
+from camval.errors import CamvalError
+from camval.optics.library import load_lens
+from camval.optics.paraxial import ParaxialData, paraxial_analysis
+from camval.optics.prescription import Prescription
+from camval.render.views import render_views
+from camval.sensor.spec import SensorModel
+from camval.targets.definitions import Checkerboard, load_target
+from camval.trace.analysis import relative_illumination
+from camval.validate.compare import (
+    CameraIntrinsics,
+    distortion_mapping_difference,
+    projection_difference,
+)
+from camval.validate.tolerances import DEFAULT_TOLERANCES, load_tolerances
+from camval.validate.truth import LensTruth, lens_truth
+
+__all__ = [
+    "Comparison",
+    "LensValidation",
+    "check_model",
+    "choose_camera_model",
+    "compare_real",
+    "validate",
+]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One checked quantity.
+
+    Attributes
+    ----------
+    name : str
+    value : float
+    tolerance : float
+    unit : str
+    passed : bool
+    detail : str
+    """
+
+    name: str
+    value: float
+    tolerance: float
+    unit: str
+    passed: bool
+    detail: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        value = self.value if math.isfinite(self.value) else None
+        return {
+            "name": self.name,
+            "value": value,
+            "tolerance": self.tolerance,
+            "unit": self.unit,
+            "passed": self.passed,
+            "detail": self.detail,
+        }
+
+
+@dataclass(frozen=True)
+class LensValidation:
+    """The validation of one lens.
+
+    Attributes
+    ----------
+    lens : str
+    passed : bool
+    comparisons : list of Comparison
+    settings : dict
+        Inputs (with file hashes), model, seed, sensor.
+    data : dict
+        Curves and maps for the report's plots (JSON-ready).
+    """
+
+    lens: str
+    passed: bool
+    comparisons: list[Comparison]
+    settings: dict[str, Any]
+    data: dict[str, Any] = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {
+            "lens": self.lens,
+            "passed": self.passed,
+            "settings": self.settings,
+            "comparisons": [c.as_dict() for c in self.comparisons],
+            "data": self.data,
+        }
+
+
+def choose_camera_model(truth: LensTruth, sensor: SensorModel) -> tuple[str, str]:
+    """Return the model family the lens needs on this sensor, and why.
+
+    A lens whose field at the sensor's corner passes 60°, or whose real image height
+    there departs from ``f_eq tan θ`` by more than 15 %, needs an angle-based model
+    (Kannala-Brandt fisheye); others a pinhole model with Brown-Conrady distortion.
+    """
+    corner = sensor.half_diagonal_mm / sensor.pixel_pitch_mm
+    theta = float(truth.field_of_radius(min(corner, truth.height_px[-1])))
+    rect = truth.f_eq_px * math.tan(theta) if theta < math.pi / 2 else math.inf
+    h = min(corner, float(truth.height_px[-1]))
+    dist = abs(h - rect) / rect if math.isfinite(rect) and rect > 0 else math.inf
+    if math.degrees(theta) > 60 or dist > 0.15:
+        return (
+            "fisheye",
+            f"field {math.degrees(theta):.1f}° and {100 * dist:.1f} % distortion at the sensor corner",
+        )
+    return (
+        "pinhole5",
+        f"field {math.degrees(theta):.1f}° and {100 * dist:.1f} % distortion at the sensor corner",
+    )
+
+
+def _sha256(path: Path | None) -> str | None:
+    if path is None or not Path(path).is_file():
+        return None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _model_comparisons(
+    cam: CameraIntrinsics,
+    truth: LensTruth,
+    sensor: SensorModel,
+    tol: dict[str, float],
+    std: dict[str, float] | None,
+) -> tuple[list[Comparison], dict[str, Any]]:
+    out: list[Comparison] = []
+    f_true = truth.f_eq_px
+    for axis, value in (("fx", cam.K[0, 0]), ("fy", cam.K[1, 1])):
+        err = 100 * abs(value / f_true - 1)
+        # a calibrated value passes within its tolerance or three of its standard deviations
+        sigma_pct = 100 * std[axis] / f_true if std and axis in std else 0.0
+        limit = max(tol["focal_length_pct"], 3 * sigma_pct)
+        extra = f" ± {std[axis]:.3g}" if std and axis in std else ""
+        out.append(
+            Comparison(
+                f"focal_length_{axis}",
+                err,
+                limit,
+                "%",
+                err <= limit,
+                f"{axis} {value:.3f}{extra} px against f_eq / pitch {f_true:.3f} px",
+            )
+        )
+    cu, cv = truth.principal_point_px
+    dpp = math.hypot(cam.K[0, 2] - cu, cam.K[1, 2] - cv)
+    sigma_pp = math.hypot(std.get("cx", 0.0), std.get("cy", 0.0)) if std else 0.0
+    limit = max(tol["principal_point_px"], 3 * sigma_pp)
+    out.append(
+        Comparison(
+            "principal_point",
+            dpp,
+            limit,
+            "px",
+            dpp <= limit,
+            f"({cam.K[0, 2]:.2f}, {cam.K[1, 2]:.2f}) against the axis at ({cu:.2f}, {cv:.2f})",
+        )
+    )
+    r_max = sensor.half_diagonal_mm / sensor.pixel_pitch_mm
+    th, r_true, r_model = distortion_mapping_difference(cam, truth, r_max)
+    d = r_model - r_true
+    dmax = (
+        float(np.nanmax(np.abs(d))) if np.isfinite(d).any() and not np.isnan(d).any() else math.inf
+    )
+    drms = float(np.sqrt(np.mean(d**2))) if not np.isnan(d).any() else math.inf
+    out.append(
+        Comparison(
+            "distortion_mapping_max",
+            dmax,
+            tol["distortion_mapping_max_px"],
+            "px",
+            dmax <= tol["distortion_mapping_max_px"],
+            "radial image height, model vs real chief ray, out to the sensor corner",
+        )
+    )
+    out.append(
+        Comparison(
+            "distortion_mapping_rms",
+            drms,
+            tol["distortion_mapping_rms_px"],
+            "px",
+            drms <= tol["distortion_mapping_rms_px"],
+            "",
+        )
+    )
+    uv, diff, rvec = projection_difference(cam, truth)
+    mag = np.hypot(diff[:, 0], diff[:, 1])
+    pmax = float(np.max(mag)) if np.isfinite(mag).all() else math.inf
+    prms = float(np.sqrt(np.mean(mag**2))) if np.isfinite(mag).all() else math.inf
+    ang = math.degrees(float(np.linalg.norm(rvec)))
+    out.append(
+        Comparison(
+            "projection_difference_max",
+            pmax,
+            tol["projection_difference_max_px"],
+            "px",
+            pmax <= tol["projection_difference_max_px"],
+            f"after a best-fit rotation of {ang:.4f}°",
+        )
+    )
+    out.append(
+        Comparison(
+            "projection_difference_rms",
+            prms,
+            tol["projection_difference_rms_px"],
+            "px",
+            prms <= tol["projection_difference_rms_px"],
+            "",
+        )
+    )
+    data = {
+        "distortion": {
+            "field_deg": np.degrees(th).tolist(),
+            "true_px": r_true.tolist(),
+            "model_px": [None if not np.isfinite(v) else float(v) for v in r_model],
+        },
+        "projection_difference": {
+            "uv": uv.tolist(),
+            "diff": [[None if not np.isfinite(v) else float(v) for v in row] for row in diff],
+        },
+    }
+    return out, data
+
+
+def validate(
+    lens: str | Path | Prescription,
+    *,
+    target: str = "checkerboard_9x6_20mm",
+    poses: int = 15,
+    model: str = "geometric",
+    camera_model: str = "auto",
+    solver: str = "opencv",
+    spp: int = 16,
+    size: tuple[int, int] = (1280, 960),
+    pixel_um: float = 20.0,
+    f_number: float | None = 8.0,
+    focus_mm: float | None = None,
+    tolerances: str | Path | None = None,
+    seed: int = 0,
+    progress: bool = False,
+) -> LensValidation:
+    """Render, calibrate and compare one lens (see the module doc and the README).
+
+    Returns
+    -------
+    LensValidation
+        Every comparison with its tolerance and verdict, and the plot data.
+    """
+    p = lens if isinstance(lens, Prescription) else load_lens(lens)
+    board = load_target(target)
+    if not isinstance(board, Checkerboard):
+        raise CamvalError(
+            f"{board.name}: validate renders checkerboards; give a checkerboard target"
+        )
+    sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
+    tol = load_tolerances(tolerances, p.name)
+    views = render_views(
+        p,
+        board,
+        sensor=sensor,
+        model=model,
+        n_poses=poses,
+        spp=spp,
+        f_number=f_number,
+        focus_mm=focus_mm,
+        seed=seed,
+        progress=progress,
+    )
+    par: ParaxialData = views.paraxial
+    truth = lens_truth(p, par, sensor)
+    chosen, why = (
+        (camera_model, "as asked") if camera_model != "auto" else choose_camera_model(truth, sensor)
+    )
+    dets = [
+        detect_checkerboard(v.dn, board.inner_corners, name=f"view_{k:03d}")
+        for k, v in enumerate(views.views)
+    ]
+    if solver == "torch":
+        from camval.calibrate.torch_solver import calibrate_torch
+
+        cal: CalibrationResult = calibrate_torch(dets, board.corners_mm, size, camera_model=chosen)
+    else:
+        cal = calibrate_opencv(dets, board.corners_mm, size, camera_model=chosen)
+    cam = CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi)
+    comps, data = _model_comparisons(cam, truth, sensor, tol, cal.std)
+    comps.append(
+        Comparison(
+            "reprojection_rms",
+            cal.rms_px,
+            tol["reprojection_rms_px"],
+            "px",
+            cal.rms_px <= tol["reprojection_rms_px"],
+            f"{sum(v.found for v in cal.views)} of {len(cal.views)} views",
+        )
+    )
+    # non-centrality: a central model sees the lens from one point, but the entrance
+    # pupil moves with field; between the nearest and farthest boards the image of
+    # the widest field shifts by f Δ sin θ (1/D_near - 1/D_far)
+    distances = np.array([np.linalg.norm(v.pose.t_mm) for v in views.views])
+    theta_max = float(
+        truth.field_of_radius(
+            min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm)
+        )
+    )
+    nc = (
+        truth.f_eq_px
+        * truth.entrance_pupil_shift_mm
+        * math.sin(theta_max)
+        * abs(1 / distances.min() - 1 / distances.max())
+    )
+    comps.append(
+        Comparison(
+            "non_centrality",
+            nc,
+            tol["non_centrality_px"],
+            "px",
+            nc <= tol["non_centrality_px"],
+            f"entrance pupil moves {truth.entrance_pupil_shift_mm:.3f} mm over the field; boards at "
+            f"{distances.min():.0f} to {distances.max():.0f} mm",
+        )
+    )
+    # falloff: flat field through the same lens, fitted, against the relative illumination
+    flat = render_views(
+        p,
+        load_target("flat_field"),
+        sensor=sensor,
+        model=model,
+        spp=spp,
+        f_number=f_number,
+        focus_mm=par.focus_mm,
+        seed=seed + 7,
+    )
+    signal = flat.views[0].dn.astype(float) - sensor.black_level_dn
+    fall = fit_vignetting([signal])
+    radii_px = np.linspace(
+        0, min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm), 15
+    )
+    ri = relative_illumination(
+        p,
+        heights=15,
+        max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
+        f_number=f_number,
+        focus_mm=par.focus_mm,
+        samples=128,
+        seed=seed,
+    )
+    fitted = fall.falloff(radii_px)
+    fdiff = float(np.max(np.abs(fitted - ri.relative_illumination)))
+    comps.append(
+        Comparison(
+            "falloff_vs_relative_illumination",
+            fdiff,
+            tol["falloff_max_abs"],
+            "",
+            fdiff <= tol["falloff_max_abs"],
+            f"fitted centre ({fall.center_px[0]:.1f}, {fall.center_px[1]:.1f}) px; flare "
+            + ("not measurable" if fall.flare_offset is None else f"{fall.flare_offset:.3g}"),
+        )
+    )
+    data["falloff"] = {
+        "radius_px": radii_px.tolist(),
+        "fitted": fitted.tolist(),
+        "relative_illumination": ri.relative_illumination.tolist(),
+        "cos4": ri.cos4.tolist(),
+    }
+    data["residuals"] = _residual_vectors(dets, cal, board)
+    settings = {
+        "lens": {
+            "name": p.name,
+            "path": None if p.path is None else str(p.path),
+            "sha256": _sha256(p.path),
+        },
+        "target": board.name,
+        "poses": poses,
+        "model": model,
+        "camera_model": chosen,
+        "camera_model_reason": why,
+        "solver": solver,
+        "spp": spp,
+        "image_size": list(size),
+        "pixel_pitch_mm": sensor.pixel_pitch_mm,
+        "f_number": par.f_number,
+        "focus_mm": None if math.isinf(par.focus_mm) else par.focus_mm,
+        "f_eq_mm": par.f_eq_mm,
+        "seed": seed,
+        "tolerances": tol,
+        "calibration": cal.as_dict(),
+    }
+    return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
+
+
+def _residual_vectors(
+    dets: list, cal: CalibrationResult, board: Checkerboard
+) -> list[dict[str, Any]]:
+    import cv2
+
+    out = []
+    found = [d for d in dets if d.found]
+    for d, r, t in zip(found, cal.rvecs, cal.tvecs, strict=False):
+        if cal.camera_model == "fisheye":
+            proj, _ = cv2.fisheye.projectPoints(
+                board.corners_mm[d.ids].reshape(-1, 1, 3), r, t, cal.K, cal.dist
+            )
+        elif cal.camera_model == "omnidir":
+            proj, _ = cv2.omnidir.projectPoints(
+                board.corners_mm[d.ids].reshape(1, -1, 3),
+                r.reshape(1, 3),
+                t.reshape(1, 3),
+                cal.K,
+                cal.xi,
+                cal.dist,
+            )
+        else:
+            proj, _ = cv2.projectPoints(board.corners_mm[d.ids], r, t, cal.K, cal.dist)
+        res = proj.reshape(-1, 2) - d.corners_px
+        out.append({"image": d.image, "uv": d.corners_px.tolist(), "residual": res.tolist()})
+    return out
+
+
+def check_model(
+    lens: str | Path | Prescription,
+    claimed: str | Path,
+    *,
+    pixel_um: float | None = None,
+    focus_mm: float | None = None,
+    f_number: float | None = None,
+    tolerances: str | Path | None = None,
+) -> LensValidation:
+    """Compare a claimed camera model (OpenCV YAML or camval JSON) with the lens's truth."""
+    from camval.validate.claimed import read_claimed_model
+
+    p = lens if isinstance(lens, Prescription) else load_lens(lens)
+    cam, pitch_mm = read_claimed_model(claimed)
+    if pitch_mm is None:
+        if pixel_um is None:
+            raise CamvalError(f"{claimed}: the file gives no pixel pitch; pass --pixel-um")
+        pitch_mm = pixel_um / 1000.0
+    w, h = cam.image_size
+    sensor = SensorModel(width_px=w, height_px=h, pixel_pitch_um=pitch_mm * 1000.0)
+    par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number)
+    truth = lens_truth(p, par, sensor)
+    tol = load_tolerances(tolerances, p.name)
+    comps, data = _model_comparisons(cam, truth, sensor, tol, None)
+    settings = {
+        "lens": {
+            "name": p.name,
+            "path": None if p.path is None else str(p.path),
+            "sha256": _sha256(p.path),
+        },
+        "claimed": {"path": str(claimed), "sha256": _sha256(Path(claimed))},
+        "camera_model": cam.camera_model,
+        "image_size": [w, h],
+        "pixel_pitch_mm": pitch_mm,
+        "focus_mm": None if math.isinf(par.focus_mm) else par.focus_mm,
+        "f_eq_mm": par.f_eq_mm,
+        "tolerances": {k: tol[k] for k in tol if k in DEFAULT_TOLERANCES},
+    }
+    return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
+
+
+def compare_real(
+    lens: str | Path | Prescription,
+    images: list[str | Path],
+    *,
+    target: str,
+    pixel_um: float,
+    flatfield: list[str | Path] | None = None,
+    camera_model: str = "auto",
+    solver: str = "opencv",
+    focus_mm: float | None = None,
+    f_number: float | None = None,
+    tolerances: str | Path | None = None,
+) -> LensValidation:
+    """Calibrate real captures and hold them against the lens model (same comparisons).
+
+    Parameters
+    ----------
+    images : list of paths
+        Board captures (JPEG, PNG, TIFF, RAW).
+    pixel_um : float
+        The camera's pixel pitch.
+    flatfield : list of paths, optional
+        Flat-field captures for the falloff comparison.
+    focus_mm, f_number : float, optional
+        The lens setting of the captures.
+    """
+    from camval.calibrate.vignetting import read_flat_field
+    from camval.detect.checkerboard import detect_charuco, load_image
+    from camval.targets.definitions import CharucoBoard
+
+    p = lens if isinstance(lens, Prescription) else load_lens(lens)
+    board = load_target(target)
+    if not images:
+        raise CamvalError("no images given")
+    dets, size = [], None
+    for path in images:
+        img = load_image(path)
+        this = (img.shape[1], img.shape[0])
+        if size is not None and this != size:
+            raise CamvalError(f"{path}: image size {this} differs from the first image's {size}")
+        size = this
+        if isinstance(board, CharucoBoard):
+            dets.append(detect_charuco(img, board, name=Path(path).name))
+        else:
+            dets.append(detect_checkerboard(img, board.inner_corners, name=Path(path).name))
+    sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
+    par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number)
+    truth = lens_truth(p, par, sensor)
+    chosen, why = (
+        (camera_model, "as asked") if camera_model != "auto" else choose_camera_model(truth, sensor)
+    )
+    if solver == "torch":
+        from camval.calibrate.torch_solver import calibrate_torch
+
+        cal = calibrate_torch(dets, board.corners_mm, size, camera_model=chosen)
+    else:
+        cal = calibrate_opencv(dets, board.corners_mm, size, camera_model=chosen)
+    tol = load_tolerances(tolerances, p.name)
+    comps, data = _model_comparisons(
+        CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi), truth, sensor, tol, cal.std
+    )
+    comps.append(
+        Comparison(
+            "reprojection_rms",
+            cal.rms_px,
+            tol["reprojection_rms_px"],
+            "px",
+            cal.rms_px <= tol["reprojection_rms_px"],
+            f"{sum(v.found for v in cal.views)} of {len(cal.views)} views",
+        )
+    )
+    if flatfield:
+        fall = fit_vignetting([read_flat_field(str(f)) for f in flatfield])
+        radii_px = np.linspace(
+            0, min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm), 15
+        )
+        ri = relative_illumination(
+            p,
+            heights=15,
+            max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
+            f_number=f_number,
+            focus_mm=par.focus_mm,
+            samples=128,
+        )
+        fitted = fall.falloff(radii_px)
+        fdiff = float(np.max(np.abs(fitted - ri.relative_illumination)))
+        comps.append(
+            Comparison(
+                "falloff_vs_relative_illumination",
+                fdiff,
+                tol["falloff_max_abs"],
+                "",
+                fdiff <= tol["falloff_max_abs"],
+                fall.note,
+            )
+        )
+        data["falloff"] = {
+            "radius_px": radii_px.tolist(),
+            "fitted": fitted.tolist(),
+            "relative_illumination": ri.relative_illumination.tolist(),
+            "cos4": ri.cos4.tolist(),
+        }
+    data["residuals"] = (
+        _residual_vectors(dets, cal, board) if isinstance(board, Checkerboard) else []
+    )
+    settings = {
+        "lens": {
+            "name": p.name,
+            "path": None if p.path is None else str(p.path),
+            "sha256": _sha256(p.path),
+        },
+        "images": [{"path": str(i), "sha256": _sha256(Path(i))} for i in images],
+        "target": board.name,
+        "camera_model": chosen,
+        "camera_model_reason": why,
+        "solver": solver,
+        "image_size": list(size),
+        "pixel_pitch_mm": sensor.pixel_pitch_mm,
+        "focus_mm": None if math.isinf(par.focus_mm) else par.focus_mm,
+        "f_eq_mm": par.f_eq_mm,
+        "tolerances": tol,
+        "calibration": cal.as_dict(),
+    }
+    return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
