@@ -298,12 +298,7 @@ def validate(
         detect_checkerboard(v.dn, board.inner_corners, name=f"view_{k:03d}")
         for k, v in enumerate(views.views)
     ]
-    if solver == "torch":
-        from camval.calibrate.torch_solver import calibrate_torch
-
-        cal: CalibrationResult = calibrate_torch(dets, board.corners_mm, size, camera_model=chosen)
-    else:
-        cal = calibrate_opencv(dets, board.corners_mm, size, camera_model=chosen)
+    cal = _calibrate(dets, board.corners_mm, size, chosen, solver)
     cam = CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi)
     comps, data = _model_comparisons(cam, truth, sensor, tol, cal.std)
     comps.append(
@@ -355,37 +350,8 @@ def validate(
     )
     signal = flat.views[0].dn.astype(float) - sensor.black_level_dn
     fall = fit_vignetting([signal])
-    radii_px = np.linspace(
-        0, min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm), 15
-    )
-    ri = relative_illumination(
-        p,
-        heights=15,
-        max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
-        f_number=f_number,
-        focus_mm=par.focus_mm,
-        samples=128,
-        seed=seed,
-    )
-    fitted = fall.falloff(radii_px)
-    fdiff = float(np.max(np.abs(fitted - ri.relative_illumination)))
-    comps.append(
-        Comparison(
-            "falloff_vs_relative_illumination",
-            fdiff,
-            tol["falloff_max_abs"],
-            "",
-            fdiff <= tol["falloff_max_abs"],
-            f"fitted centre ({fall.center_px[0]:.1f}, {fall.center_px[1]:.1f}) px; flare "
-            + ("not measurable" if fall.flare_offset is None else f"{fall.flare_offset:.3g}"),
-        )
-    )
-    data["falloff"] = {
-        "radius_px": radii_px.tolist(),
-        "fitted": fitted.tolist(),
-        "relative_illumination": ri.relative_illumination.tolist(),
-        "cos4": ri.cos4.tolist(),
-    }
+    comp, data["falloff"] = _falloff_comparison(p, par, truth, sensor, fall, tol, f_number, seed)
+    comps.append(comp)
     data["residuals"] = _residual_vectors(dets, cal, board)
     settings = {
         "lens": {
@@ -410,6 +376,66 @@ def validate(
         "calibration": cal.as_dict(),
     }
     return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
+
+
+def _calibrate(
+    dets: list, corners_mm: np.ndarray, size: tuple[int, int], camera_model: str, solver: str
+) -> CalibrationResult:
+    """Calibrate with the chosen solver."""
+    if solver == "torch":
+        from camval.calibrate.torch_solver import calibrate_torch
+
+        return calibrate_torch(dets, corners_mm, size, camera_model=camera_model)
+    if solver != "opencv":
+        raise CamvalError(f"unknown solver {solver!r}; use 'opencv' or 'torch'")
+    return calibrate_opencv(dets, corners_mm, size, camera_model=camera_model)
+
+
+def _falloff_comparison(
+    p: Prescription,
+    par: ParaxialData,
+    truth: LensTruth,
+    sensor: SensorModel,
+    fall: Any,
+    tol: dict[str, float],
+    f_number: float | None,
+    seed: int,
+) -> tuple[Comparison, dict[str, Any]]:
+    """Compare the fitted falloff with the traced relative illumination, over the sensor."""
+    radii_px = np.linspace(
+        0, min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm), 15
+    )
+    ri = relative_illumination(
+        p,
+        heights=15,
+        max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
+        f_number=f_number,
+        focus_mm=par.focus_mm,
+        samples=128,
+        seed=seed,
+    )
+    fitted = fall.falloff(radii_px)
+    fdiff = float(np.max(np.abs(fitted - ri.relative_illumination)))
+    detail = f"fitted centre ({fall.center_px[0]:.1f}, {fall.center_px[1]:.1f}) px; " + (
+        "flare not measurable (no dark reference)"
+        if fall.flare_offset is None
+        else f"flare {fall.flare_offset:.3g}"
+    )
+    comp = Comparison(
+        "falloff_vs_relative_illumination",
+        fdiff,
+        tol["falloff_max_abs"],
+        "",
+        fdiff <= tol["falloff_max_abs"],
+        detail,
+    )
+    data = {
+        "radius_px": radii_px.tolist(),
+        "fitted": fitted.tolist(),
+        "relative_illumination": ri.relative_illumination.tolist(),
+        "cos4": ri.cos4.tolist(),
+    }
+    return comp, data
 
 
 def _residual_vectors(
@@ -532,12 +558,7 @@ def compare_real(
     chosen, why = (
         (camera_model, "as asked") if camera_model != "auto" else choose_camera_model(truth, sensor)
     )
-    if solver == "torch":
-        from camval.calibrate.torch_solver import calibrate_torch
-
-        cal = calibrate_torch(dets, board.corners_mm, size, camera_model=chosen)
-    else:
-        cal = calibrate_opencv(dets, board.corners_mm, size, camera_model=chosen)
+    cal = _calibrate(dets, board.corners_mm, size, chosen, solver)
     tol = load_tolerances(tolerances, p.name)
     comps, data = _model_comparisons(
         CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi), truth, sensor, tol, cal.std
@@ -554,35 +575,8 @@ def compare_real(
     )
     if flatfield:
         fall = fit_vignetting([read_flat_field(str(f)) for f in flatfield])
-        radii_px = np.linspace(
-            0, min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm), 15
-        )
-        ri = relative_illumination(
-            p,
-            heights=15,
-            max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
-            f_number=f_number,
-            focus_mm=par.focus_mm,
-            samples=128,
-        )
-        fitted = fall.falloff(radii_px)
-        fdiff = float(np.max(np.abs(fitted - ri.relative_illumination)))
-        comps.append(
-            Comparison(
-                "falloff_vs_relative_illumination",
-                fdiff,
-                tol["falloff_max_abs"],
-                "",
-                fdiff <= tol["falloff_max_abs"],
-                fall.note,
-            )
-        )
-        data["falloff"] = {
-            "radius_px": radii_px.tolist(),
-            "fitted": fitted.tolist(),
-            "relative_illumination": ri.relative_illumination.tolist(),
-            "cos4": ri.cos4.tolist(),
-        }
+        comp, data["falloff"] = _falloff_comparison(p, par, truth, sensor, fall, tol, f_number, 0)
+        comps.append(comp)
     data["residuals"] = (
         _residual_vectors(dets, cal, board) if isinstance(board, Checkerboard) else []
     )
