@@ -168,6 +168,37 @@ class CalibrationResult:
         }
 
 
+def project_points(
+    camera_model: str,
+    points: np.ndarray,
+    rvec: np.ndarray,
+    tvec: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    xi: float | None = None,
+) -> np.ndarray:
+    """Pixels (N, 2) of points (N, 3) under a pose, by a camera model family.
+
+    ``camera_model`` is ``fisheye`` (Kannala-Brandt), ``omnidir`` (Mei, with ``xi``)
+    or any OpenCV Brown-Conrady model.
+    """
+    import cv2
+
+    pts = np.ascontiguousarray(points, dtype=np.float64)
+    r = np.asarray(rvec, dtype=np.float64).reshape(3)
+    t = np.asarray(tvec, dtype=np.float64).reshape(3)
+    dist = np.asarray(dist, dtype=np.float64)
+    if camera_model == "fisheye":
+        out, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), r, t, K, dist)
+    elif camera_model == "omnidir":
+        out, _ = cv2.omnidir.projectPoints(
+            pts.reshape(1, -1, 3), r.reshape(1, 3), t.reshape(1, 3), K, xi, dist
+        )
+    else:
+        out, _ = cv2.projectPoints(pts, r, t, K, dist)
+    return out.reshape(-1, 2)
+
+
 def _check_views(obj: list[np.ndarray], img: list[np.ndarray], image_size: tuple[int, int]) -> None:
     import cv2
 
@@ -310,20 +341,8 @@ def calibrate_opencv(
     tvecs = [np.asarray(t).ravel() for t in tvecs]
     view_rms = []
     for o, p, r, t in zip(obj, img, rvecs, tvecs, strict=True):
-        if camera_model == "fisheye":
-            proj, _ = cv2.fisheye.projectPoints(o.reshape(-1, 1, 3), r, t, K, dist)
-        elif camera_model == "omnidir":
-            proj, _ = cv2.omnidir.projectPoints(
-                o.reshape(1, -1, 3),
-                np.asarray(r, float).reshape(1, 3),
-                np.asarray(t, float).reshape(1, 3),
-                K,
-                xi,
-                dist,
-            )
-        else:
-            proj, _ = cv2.projectPoints(o, r, t, K, np.asarray(dist, dtype=np.float64))
-        view_rms.append(float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - p) ** 2, axis=1)))))
+        proj = project_points(camera_model, o, r, t, K, dist, xi)
+        view_rms.append(float(np.sqrt(np.mean(np.sum((proj - p) ** 2, axis=1)))))
     median = float(np.median(view_rms))
     by_name = iter(zip(used, view_rms, strict=True))
     views, nxt = [], next(by_name, None)

@@ -59,6 +59,10 @@ class Detection:
     image_size: tuple[int, int]
 
 
+def _not_found(name: str, reason: str, size: tuple[int, int]) -> Detection:
+    return Detection(name, False, np.zeros((0, 2)), np.zeros(0, int), reason, size)
+
+
 def load_image(path: str | Path) -> np.ndarray:
     """Read an image as a 2-D array (grey; colour is converted), any bit depth.
 
@@ -144,13 +148,8 @@ def detect_checkerboard(
     else:
         raise CamvalError(f"unknown detection method {method!r}; use 'sb' or 'subpix'")
     if not ok or corners is None or len(corners) != n:
-        return Detection(
-            name,
-            False,
-            np.zeros((0, 2)),
-            np.zeros(0, int),
-            f"no {inner_corners[0]}x{inner_corners[1]} checkerboard found",
-            size,
+        return _not_found(
+            name, f"no {inner_corners[0]}x{inner_corners[1]} checkerboard found", size
         )
     c = canonical_order(g, corners.reshape(-1, 2).astype(np.float64), inner_corners)
     return Detection(name, True, c, np.arange(n), "", size)
@@ -209,14 +208,7 @@ def detect_charuco(
     corners, ids, _, _ = detector.detectBoard(g)
     if ids is None or len(ids) < min_corners:
         count = 0 if ids is None else len(ids)
-        return Detection(
-            name,
-            False,
-            np.zeros((0, 2)),
-            np.zeros(0, int),
-            f"{count} ChArUco corners found, need {min_corners}",
-            size,
-        )
+        return _not_found(name, f"{count} ChArUco corners found, need {min_corners}", size)
     return Detection(
         name, True, corners.reshape(-1, 2).astype(np.float64), ids.ravel().astype(int), "", size
     )

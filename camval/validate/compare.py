@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from camval.calibrate.opencv import project_points
 from camval.validate.truth import LensTruth
 
 __all__ = [
@@ -50,24 +51,16 @@ def project_rays(
     cam: CameraIntrinsics, rays: np.ndarray, rvec: np.ndarray | None = None
 ) -> np.ndarray:
     """Pixels (N, 2) where the camera model images camera-frame rays (N, 3)."""
-    import cv2
-
     r = np.zeros(3) if rvec is None else np.asarray(rvec, float)
     pts = np.ascontiguousarray(rays, dtype=np.float64)
-    if cam.camera_model == "fisheye":
-        out, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), r, np.zeros(3), cam.K, cam.dist)
-    elif cam.camera_model == "omnidir":
-        out, _ = cv2.omnidir.projectPoints(
-            pts.reshape(1, -1, 3), r.reshape(1, 3), np.zeros((1, 3)), cam.K, cam.xi, cam.dist
-        )
-    else:
-        # a pinhole model cannot image rays at or behind 90°: mark them
+    # a pinhole model cannot image rays at or behind 90°: mark them
+    behind = np.zeros(len(pts), bool)
+    if cam.camera_model not in ("fisheye", "omnidir"):
         behind = pts[:, 2] <= 1e-9
         pts = np.where(behind[:, None], np.array([0.0, 0.0, 1.0]), pts)
-        out, _ = cv2.projectPoints(pts, r, np.zeros(3), cam.K, np.asarray(cam.dist, float))
-        out = out.reshape(-1, 2)
-        out[behind] = np.nan
-    return out.reshape(-1, 2)
+    out = project_points(cam.camera_model, pts, r, np.zeros(3), cam.K, cam.dist, cam.xi)
+    out[behind] = np.nan
+    return out
 
 
 def distortion_mapping_difference(

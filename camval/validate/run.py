@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from camval.calibrate.opencv import CalibrationResult, calibrate_opencv
+from camval.calibrate.opencv import CalibrationResult, calibrate_opencv, project_points
 from camval.calibrate.vignetting import fit_vignetting
 from camval.detect.checkerboard import detect_checkerboard
 from camval.errors import CamvalError
@@ -132,6 +132,15 @@ def choose_camera_model(truth: LensTruth, sensor: SensorModel) -> tuple[str, str
         "pinhole5",
         f"field {math.degrees(theta):.1f}° and {100 * dist:.1f} % distortion at the sensor corner",
     )
+
+
+def _lens_provenance(p: Prescription) -> dict[str, Any]:
+    """Name, path and sha256 of the lens file."""
+    return {
+        "name": p.name,
+        "path": None if p.path is None else str(p.path),
+        "sha256": _sha256(p.path),
+    }
 
 
 def _sha256(path: Path | None) -> str | None:
@@ -354,11 +363,7 @@ def validate(
     comps.append(comp)
     data["residuals"] = _residual_vectors(dets, cal, board)
     settings = {
-        "lens": {
-            "name": p.name,
-            "path": None if p.path is None else str(p.path),
-            "sha256": _sha256(p.path),
-        },
+        "lens": _lens_provenance(p),
         "target": board.name,
         "poses": poses,
         "model": model,
@@ -441,27 +446,14 @@ def _falloff_comparison(
 def _residual_vectors(
     dets: list, cal: CalibrationResult, board: Checkerboard
 ) -> list[dict[str, Any]]:
-    import cv2
-
+    """Reprojection residuals of the views the calibration used (its poses, in order)."""
+    used = [d for d, v in zip(dets, cal.views, strict=True) if v.rms_px is not None]
     out = []
-    found = [d for d in dets if d.found]
-    for d, r, t in zip(found, cal.rvecs, cal.tvecs, strict=False):
-        if cal.camera_model == "fisheye":
-            proj, _ = cv2.fisheye.projectPoints(
-                board.corners_mm[d.ids].reshape(-1, 1, 3), r, t, cal.K, cal.dist
-            )
-        elif cal.camera_model == "omnidir":
-            proj, _ = cv2.omnidir.projectPoints(
-                board.corners_mm[d.ids].reshape(1, -1, 3),
-                r.reshape(1, 3),
-                t.reshape(1, 3),
-                cal.K,
-                cal.xi,
-                cal.dist,
-            )
-        else:
-            proj, _ = cv2.projectPoints(board.corners_mm[d.ids], r, t, cal.K, cal.dist)
-        res = proj.reshape(-1, 2) - d.corners_px
+    for d, r, t in zip(used, cal.rvecs, cal.tvecs, strict=True):
+        proj = project_points(
+            cal.camera_model, board.corners_mm[d.ids], r, t, cal.K, cal.dist, cal.xi
+        )
+        res = proj - d.corners_px
         out.append({"image": d.image, "uv": d.corners_px.tolist(), "residual": res.tolist()})
     return out
 
@@ -491,11 +483,7 @@ def check_model(
     tol = load_tolerances(tolerances, p.name)
     comps, data = _model_comparisons(cam, truth, sensor, tol, None)
     settings = {
-        "lens": {
-            "name": p.name,
-            "path": None if p.path is None else str(p.path),
-            "sha256": _sha256(p.path),
-        },
+        "lens": _lens_provenance(p),
         "claimed": {"path": str(claimed), "sha256": _sha256(Path(claimed))},
         "camera_model": cam.camera_model,
         "image_size": [w, h],
@@ -581,11 +569,7 @@ def compare_real(
         _residual_vectors(dets, cal, board) if isinstance(board, Checkerboard) else []
     )
     settings = {
-        "lens": {
-            "name": p.name,
-            "path": None if p.path is None else str(p.path),
-            "sha256": _sha256(p.path),
-        },
+        "lens": _lens_provenance(p),
         "images": [{"path": str(i), "sha256": _sha256(Path(i))} for i in images],
         "target": board.name,
         "camera_model": chosen,
