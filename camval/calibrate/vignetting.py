@@ -12,6 +12,13 @@ reference (a black patch or an occluded region, as flare measurement does): its
 mean signal is F, and the falloff is fitted to the rest. Otherwise ``flare_offset``
 is None and the fit assumes F = 0. The fit is robust (soft-L1 loss) on the image
 binned into blocks, per colour channel for a Bayer mosaic.
+
+The polynomial is a correction format; it cannot follow every lens (a fisheye's
+image circle cuts the light off within a few pixels). Each fit therefore also
+measures the falloff without a model: the mean signal in thin annuli about the
+fitted centre, normalised by its own extrapolation to the centre. That profile is
+what a lens's relative illumination is compared with; the polynomial's departure
+from it says how well the correction format represents this lens.
 """
 
 from __future__ import annotations
@@ -91,6 +98,9 @@ class VignettingResult:
         A (signal at the centre without flare).
     rms_residual : float
         RMS of the fit residual relative to A.
+    profile_radius_px, profile_falloff : tuple of float
+        The measured radial profile: median radius and mean signal (flare removed,
+        over its extrapolation to the centre) of each annulus about the centre.
     channels : dict of str to VignettingResult
         Per colour channel for a Bayer mosaic (empty otherwise).
     note : str
@@ -102,8 +112,20 @@ class VignettingResult:
     flare_offset: float | None
     amplitude: float
     rms_residual: float
+    profile_radius_px: tuple[float, ...] = ()
+    profile_falloff: tuple[float, ...] = ()
     channels: dict[str, VignettingResult] = field(default_factory=dict)
     note: str = ""
+
+    def measured_falloff(self, radius_px: np.ndarray) -> np.ndarray:
+        """Interpolate the measured profile at radii in pixels (NaN beyond the measured range)."""
+        r = np.asarray(radius_px, dtype=float)
+        if not self.profile_radius_px:
+            return np.full(r.shape, np.nan)
+        # the profile is 1 at the centre by its normalisation
+        pr = np.r_[0.0, self.profile_radius_px]
+        pf = np.r_[1.0, self.profile_falloff]
+        return np.where((r >= 0) & (r <= pr[-1]), np.interp(r, pr, pf), np.nan)
 
     def falloff(self, radius_px: np.ndarray) -> np.ndarray:
         """``V(r)`` at radii in pixels."""
@@ -122,6 +144,10 @@ class VignettingResult:
             "flare_offset": self.flare_offset,
             "amplitude": self.amplitude,
             "rms_residual": self.rms_residual,
+            "profile": {
+                "radius_px": list(self.profile_radius_px),
+                "falloff": list(self.profile_falloff),
+            },
             "samples": [
                 {"radius_px": float(r), "falloff": float(f)}
                 for r, f in zip(radii, self.falloff(radii), strict=True)
@@ -187,6 +213,7 @@ def _fit_plane(
     )
     a, cx, cy, k1, k2, k3 = sol.x
     rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)) * a0 / a)
+    pr, pf = _radial_profile(signal - f0, valid, step, offset, (cx, cy), norm)
     return VignettingResult(
         (float(cx), float(cy)),
         (float(k1), float(k2), float(k3)),
@@ -194,8 +221,62 @@ def _fit_plane(
         flare,
         float(a),
         rms,
+        tuple(pr),
+        tuple(pf),
         note=note,
     )
+
+
+def _radial_profile(
+    signal: np.ndarray,
+    valid: np.ndarray,
+    step: int,
+    offset: tuple[int, int],
+    center_px: tuple[float, float],
+    norm_px: float,
+    width_px: float = 4.0,
+    min_pixels: int = 2000,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean signal in annuli about the centre, over its value at the centre.
+
+    Annuli are ``width_px`` wide, merged outward until each holds ``min_pixels``.
+    The mean, not the median: a rendered flat field's per-pixel noise (a few
+    aperture samples per pixel, some stopped) is discrete and skewed, and its median
+    is biased by several per cent.
+
+    The centre value comes from a fit quadratic in r² to the annuli within 30 % of
+    ``norm_px``, weighted by their pixel counts (the innermost annuli hold too few
+    pixels to stand alone).
+    """
+    h, w = signal.shape
+    ys = np.arange(h)[:, None] * step + offset[0]
+    xs = np.arange(w)[None, :] * step + offset[1]
+    r = np.hypot(xs - center_px[0], ys - center_px[1])[valid]
+    v = signal[valid]
+    idx = np.floor(r / width_px).astype(np.int64)
+    order = np.argsort(idx, kind="stable")
+    idx, r, v = idx[order], r[order], v[order]
+    ends = np.r_[np.flatnonzero(np.diff(idx) > 0) + 1, len(idx)]
+    rad, val, n = [], [], []
+    a = 0
+    for b in ends:
+        # thin annuli, merged outward until each holds enough pixels for a mean
+        # good to a few 1e-3 (the frame's corners hold few pixels per annulus)
+        if b - a >= min_pixels or (b == len(idx) and b - a >= min_pixels // 4):
+            rad.append(float(np.median(r[a:b])))
+            val.append(float(np.mean(v[a:b])))
+            n.append(b - a)
+            a = b
+    rad_a, val_a, n_a = np.array(rad), np.array(val), np.array(n, dtype=float)
+    inner = rad_a <= 0.3 * norm_px
+    if inner.sum() < 4:
+        return np.array([]), np.array([])
+    # quadratic in r², each annulus weighted by its pixel count (1 / its noise)
+    coef = np.polyfit(rad_a[inner] ** 2, val_a[inner], 2, w=np.sqrt(n_a[inner]))
+    centre = float(np.polyval(coef, 0.0))
+    if not centre > 0:
+        return np.array([]), np.array([])
+    return rad_a, val_a / centre
 
 
 def fit_vignetting(
@@ -266,6 +347,8 @@ def fit_vignetting(
         g.flare_offset,
         g.amplitude,
         g.rms_residual,
+        g.profile_radius_px,
+        g.profile_falloff,
         channels,
         note=f"Bayer mosaic: green channel shown; {g.note}",
     )

@@ -36,7 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "lenses", nargs="+", metavar="LENS", help="lens names, files, or folders of lens files"
     )
-    p.add_argument("--target", default="checkerboard_9x6_20mm")
+    p.add_argument(
+        "--target",
+        default="auto",
+        help="checkerboard target, or auto: the 20 mm board, or the 60 mm one where boards must stand far off (default)",
+    )
     p.add_argument("--poses", type=int, default=15)
     p.add_argument(
         "--model", choices=["geometric", "thick", "thin", "pinhole"], default="geometric"
@@ -118,6 +122,13 @@ def _expand_lenses(items: list[str]) -> list[str]:
 def _summary(results: list, out_dir: Path) -> int:
     for r in results:
         print(f"{r.lens}: {'PASSED' if r.passed else 'FAILED'}")
+        for key in ("camera_model", "target"):
+            if key in r.settings:
+                reason = r.settings.get(f"{key}_reason", "")
+                print(
+                    f"  {key.replace('_', ' ')}: {r.settings[key]}"
+                    + (f" ({reason})" if reason else "")
+                )
         for c in r.comparisons:
             value = "n/a" if c.value != c.value or c.value in (float("inf"),) else f"{c.value:.4g}"
             mark = "ok  " if c.passed else "FAIL"

@@ -9,48 +9,14 @@ as their ray generators do.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from camval.models.approximate import PinholeModel, ThickLensModel
 from camval.models.geometric import GeometricModel
-from camval.trace.chief import _from_stop
-from camval.trace.tracer import LensGeometry, trace_rays
+from camval.trace.chief import chief_rays_through_points
+from camval.trace.tracer import trace_rays
 
 __all__ = ["image_points"]
-
-
-def _chief_to_points(
-    g: LensGeometry, par, rho: np.ndarray, z: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Object-space chief rays (meridional plane) through points (0, rho, z)."""
-    lam = par.wavelength_nm
-
-    def height(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        o, d, ok = _from_stop(g, par, phi, lam)
-        t = (z - o[:, 2]) / np.where(d[:, 2] != 0, d[:, 2], 1.0)
-        return o[:, 1] + t * d[:, 1] - rho, o, d, ok
-
-    # start from the paraxial slope through the entrance pupil and iterate (secant)
-    theta = np.arctan2(rho, par.entrance_pupil_z_mm - z)
-    phi_tab = np.linspace(-math.radians(89.0), math.radians(89.0), 2049)
-    o, d, ok = _from_stop(g, par, phi_tab, lam)
-    th_tab = np.arctan2(d[:, 1], d[:, 2])
-    good = ok & np.isfinite(th_tab)
-    order = np.argsort(th_tab[good])
-    phi = np.interp(theta, th_tab[good][order], phi_tab[good][order])
-    f0, *_ = height(phi)
-    phi1 = phi + 1e-6
-    for _ in range(30):
-        f1, o, d, ok = height(phi1)
-        slope = (f1 - f0) / np.where(phi1 != phi, phi1 - phi, 1.0)
-        nxt = np.where(slope != 0, phi1 - f1 / np.where(slope != 0, slope, 1.0), phi1)
-        phi, f0, phi1 = phi1, f1, nxt
-        if np.all(np.abs(f1) < 1e-10):
-            break
-    f1, o, d, ok = height(phi1)
-    return o, d, ok & (np.abs(f1) < 1e-8)
 
 
 def _meridional(points_lens: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -104,7 +70,7 @@ def image_points(
         return xy, xy, a > 0
     g, par = model.geometry, model.paraxial
     rho, z, c, s = _meridional(pts)
-    o, _, ok = _chief_to_points(g, par, rho, z)
+    o, _, ok = chief_rays_through_points(g, par, rho, z)
     start = np.stack([np.zeros_like(rho), rho, z], axis=-1)
     d_chief = o - start
     d_chief /= np.linalg.norm(d_chief, axis=-1, keepdims=True)

@@ -25,8 +25,16 @@ from camval.sensor.exposure import ExposureSettings, expose
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import FlatField, Target
 from camval.targets.poses import Pose, generate_poses
+from camval.trace.mapping import lens_truth, needs_angle_model
 
-__all__ = ["RenderSet", "RenderedView", "default_distance_mm", "render_views"]
+__all__ = [
+    "RenderSet",
+    "RenderedView",
+    "board_poses",
+    "default_distance_mm",
+    "focus_for_distance",
+    "render_views",
+]
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,60 @@ def default_distance_mm(
     return f_eq_mm * max(width / (fill * w), height / (fill * h))
 
 
+def focus_for_distance(
+    lens: Prescription, distance_mm: float, *, f_number: float | None = None
+) -> float:
+    """Return the focus (object to image plane, mm) that images a board at ``distance_mm`` sharp.
+
+    ``distance_mm`` is measured from the paraxial entrance pupil, as poses are.
+    """
+    par = paraxial_analysis(lens, f_number=f_number)
+    guess = distance_mm
+    for _ in range(3):
+        par = paraxial_analysis(lens, f_number=f_number, focus_mm=guess)
+        guess = distance_mm + par.image_plane_z_mm - par.entrance_pupil_z_mm
+    return guess
+
+
+def board_poses(
+    lens: Prescription,
+    par: ParaxialData,
+    target: Target,
+    sensor: SensorModel,
+    *,
+    count: int,
+    distance_mm: float,
+    seed: int,
+    distance_spread: float = 0.15,
+) -> list[Pose]:
+    """Generate calibration poses for this lens and sensor (seeded).
+
+    A lens that needs an angle-based model gets boards placed by field angle through
+    its real chief-ray mapping (facing the pupil, out to its image circle); others by
+    a pinhole projection.
+    """
+    truth = lens_truth(lens, par, sensor)
+    wide, _ = needs_angle_model(truth, sensor)
+    mapping = None
+    if wide:
+        pitch = sensor.pixel_pitch_mm
+
+        def mapping(theta: np.ndarray) -> np.ndarray:
+            return np.interp(theta, truth.field_rad, truth.height_px * pitch)
+
+    return generate_poses(
+        target,
+        count=count,
+        distance_mm=distance_mm,
+        f_eq_mm=par.f_eq_mm,
+        sensor_size_mm=sensor.size_mm,
+        seed=seed,
+        distance_spread=distance_spread,
+        image_height_mm=mapping,
+        max_field_rad=float(truth.field_rad[-1]) if wide else None,
+    )
+
+
 def render_views(
     lens: Prescription,
     target: Target,
@@ -87,6 +149,8 @@ def render_views(
     model: ModelName = "geometric",
     poses: list[Pose] | None = None,
     n_poses: int = 12,
+    distance_mm: float | None = None,
+    distance_spread: float = 0.15,
     spp: int = 16,
     f_number: float | None = None,
     focus_mm: float | None = None,
@@ -107,7 +171,15 @@ def render_views(
         Default: 1280 x 960 pixels of 20 µm.
     model : {"pinhole", "thin", "thick", "geometric"}
     poses : list of Pose, optional
-        Explicit poses; else ``n_poses`` are generated (seeded).
+        Explicit poses; else ``n_poses`` are generated (seeded): by a pinhole
+        projection, or by field angle through the real mapping for a lens that needs
+        an angle-based model on this sensor (see
+        :func:`camval.trace.mapping.needs_angle_model`).
+    distance_mm : float, optional
+        Nominal board distance from the entrance pupil for generated poses; default:
+        the board spans 55 % of the frame width.
+    distance_spread : float
+        Generated distances lie within ``±distance_spread`` of the nominal one.
     spp : int
         Samples per pixel (pixel area and aperture).
     f_number, focus_mm : float, optional
@@ -135,22 +207,26 @@ def render_views(
             raise RenderError(f"unknown image format {fmt!r}; use {', '.join(FORMATS)}")
     board = not isinstance(target, FlatField)
     par0 = paraxial_analysis(lens, f_number=f_number, focus_mm=focus_mm)
-    distance = default_distance_mm(target, par0.f_eq_mm, sensor) if board else math.inf
+    distance = math.inf
+    if board:
+        distance = (
+            default_distance_mm(target, par0.f_eq_mm, sensor)
+            if distance_mm is None
+            else distance_mm
+        )
     if focus_mm is None and board and math.isinf(par0.focus_mm):
-        # focus on the nominal board distance (object to image plane)
-        guess = distance
-        for _ in range(3):
-            par0 = paraxial_analysis(lens, f_number=f_number, focus_mm=guess)
-            guess = distance + par0.image_plane_z_mm - par0.entrance_pupil_z_mm
-        focus_mm = guess
+        # focus on the nominal board distance (unless the lens file sets a focus)
+        focus_mm = focus_for_distance(lens, distance, f_number=f_number)
     par = paraxial_analysis(lens, f_number=f_number, focus_mm=focus_mm)
     if board and poses is None:
-        poses = generate_poses(
+        poses = board_poses(
+            lens,
+            par,
             target,
+            sensor,
             count=n_poses,
             distance_mm=distance,
-            f_eq_mm=par.f_eq_mm,
-            sensor_size_mm=sensor.size_mm,
+            distance_spread=distance_spread,
             seed=seed,
         )
     views_poses: list[Pose | None] = list(poses) if board else [None]

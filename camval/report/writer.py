@@ -174,7 +174,10 @@ def _plots(lens: dict[str, Any]) -> list[tuple[str, str]]:
         fig, ax = plt.subplots(figsize=(6, 3.5))
         r = d["falloff"]["radius_px"]
         ax.plot(r, d["falloff"]["relative_illumination"], label="relative illumination (traced)")
-        ax.plot(r, d["falloff"]["fitted"], "--", label="fitted flat-field falloff")
+        if "measured" in d["falloff"]:
+            measured = [float("nan") if v is None else v for v in d["falloff"]["measured"]]
+            ax.plot(r, measured, "o", ms=3, label="measured flat-field profile")
+        ax.plot(r, d["falloff"]["fitted"], "--", label="r⁶ polynomial fit")
         ax.plot(r, d["falloff"]["cos4"], ":", label="cos⁴")
         ax.set_xlabel("radius (px)")
         ax.set_ylabel("falloff")

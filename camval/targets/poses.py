@@ -1,7 +1,11 @@
 """Board poses: explicit lists in files, or a seeded generator.
 
 The generator follows good calibration practice: distances around the focus, tilts
-up to 45°, views that reach the corners of the frame.
+up to 45°, views that reach the corners of the frame. Boards are placed by a
+pinhole projection (parallel to the sensor, shifted across the frame), or, for wide
+lenses, by field angle through the lens's real mapping (each board turned to face
+the entrance pupil, then tilted), so that they reach the edge of a fisheye's image
+circle where a pinhole projection would never put them.
 
 A pose is ``T_cam_board`` (4 x 4): ``p_cam = R p_board + t`` with the camera frame
 of OpenCV (x right, y down, z forward toward the scene, mm), its origin at the
@@ -12,6 +16,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,6 +115,8 @@ def generate_poses(
     seed: int,
     max_tilt_deg: float = 45.0,
     distance_spread: float = 0.15,
+    image_height_mm: Callable[[np.ndarray], np.ndarray] | None = None,
+    max_field_rad: float | None = None,
 ) -> list[Pose]:
     """Seeded calibration poses.
 
@@ -130,9 +137,19 @@ def generate_poses(
         Pinhole-equivalent focal length (for placing the board in the frame).
     sensor_size_mm : (width, height)
     seed : int
+    max_tilt_deg, distance_spread : float
+    image_height_mm : callable, optional
+        The lens's real mapping: field angles (rad, array) to image heights (mm).
+        When given, boards are placed by field angle along the direction of each
+        spot, face the entrance pupil before their tilt, and stay inside the frame
+        and inside the image circle ``image_height_mm(max_field_rad)`` (2 % inset).
+    max_field_rad : float, optional
+        The widest field the lens images (required with ``image_height_mm``).
     """
     if count < 1:
         raise TargetFileError(f"pose count must be >= 1, got {count}")
+    if image_height_mm is not None and max_field_rad is None:
+        raise TargetFileError("field placement needs max_field_rad with image_height_mm")
     rng = np.random.default_rng(seed)
     outline = _outline(target)
     centre = 0.5 * (outline.min(axis=0) + outline.max(axis=0))
@@ -146,21 +163,122 @@ def generate_poses(
         else:
             tilt = max_tilt_deg * (2 * rng.random(2) - 1)
             r = rotation_xyz_deg(tilt[0], tilt[1], 15.0 * (2 * rng.random() - 1))
-        # the board's image (pinhole) with its centre on the axis, then shifted toward
-        # the chosen spot as far as the frame allows (5 % inset)
-        # the board's printed area must stay in the frame (2 % inset); its inner
-        # corners then reach as close to the frame's corners as it allows
-        pts = (outline - centre) @ r.T + np.array([0.0, 0.0, z])
-        img = f_eq_mm * pts[:, :2] / pts[:, 2:3]
-        lo, hi = img.min(axis=0), img.max(axis=0)
-        sx, sy = spots[k % len(spots)]
-        room_x = 0.49 * w - (hi[0] if sx > 0 else -lo[0])
-        room_y = 0.49 * h - (hi[1] if sy > 0 else -lo[1])
-        ix = sx * max(0.0, room_x)
-        iy = sy * max(0.0, room_y)
-        c_cam = np.array([ix * z / f_eq_mm, iy * z / f_eq_mm, z])
-        poses.append(_pose(r, c_cam - r @ centre))
+        spot = spots[k % len(spots)]
+        if image_height_mm is None:
+            poses.append(_pinhole_placed(outline, centre, r, z, spot, f_eq_mm, (w, h)))
+        else:
+            poses.append(
+                _field_placed(
+                    outline, centre, r, z, spot, (w, h), image_height_mm, float(max_field_rad)
+                )
+            )
     return poses
+
+
+def _pinhole_placed(
+    outline: np.ndarray,
+    centre: np.ndarray,
+    r: np.ndarray,
+    z: float,
+    spot: tuple[int, int],
+    f_eq_mm: float,
+    size_mm: tuple[float, float],
+) -> Pose:
+    """Shift a board parallel to the sensor toward a spot, as far as the frame allows.
+
+    The board's image (pinhole) with its centre on the axis, then shifted: its
+    printed area stays in the frame (2 % inset), so its inner corners reach as close
+    to the frame's corners as it allows.
+    """
+    w, h = size_mm
+    pts = (outline - centre) @ r.T + np.array([0.0, 0.0, z])
+    img = f_eq_mm * pts[:, :2] / pts[:, 2:3]
+    lo, hi = img.min(axis=0), img.max(axis=0)
+    sx, sy = spot
+    room_x = 0.49 * w - (hi[0] if sx > 0 else -lo[0])
+    room_y = 0.49 * h - (hi[1] if sy > 0 else -lo[1])
+    ix = sx * max(0.0, room_x)
+    iy = sy * max(0.0, room_y)
+    c_cam = np.array([ix * z / f_eq_mm, iy * z / f_eq_mm, z])
+    return _pose(r, c_cam - r @ centre)
+
+
+def _field_placed(
+    outline: np.ndarray,
+    centre: np.ndarray,
+    r: np.ndarray,
+    distance_mm: float,
+    spot: tuple[int, int],
+    size_mm: tuple[float, float],
+    image_height_mm: Callable[[np.ndarray], np.ndarray],
+    max_field_rad: float,
+) -> Pose:
+    """Place a board by field angle toward a spot, facing the pupil, as far out as it fits.
+
+    The board centre sits at ``distance_mm`` from the entrance pupil along the field
+    direction; the field angle is the largest (bisection) at which the whole printed
+    area images inside the frame and the image circle.
+    """
+    w, h = size_mm
+    circle = 0.98 * float(image_height_mm(np.array([max_field_rad]))[0])
+    edge = _outline_edges(outline) - centre
+    sx, sy = spot
+    azimuth = math.atan2(sy * h, sx * w)
+
+    def pose_at(theta: float) -> Pose:
+        v = np.array(
+            [
+                math.sin(theta) * math.cos(azimuth),
+                math.sin(theta) * math.sin(azimuth),
+                math.cos(theta),
+            ]
+        )
+        face = _rotation_between(np.array([0.0, 0.0, 1.0]), v)
+        rot = face @ r
+        return _pose(rot, distance_mm * v - rot @ centre)
+
+    def fits(theta: float) -> bool:
+        pose = pose_at(theta)
+        p = pose.to_cam(edge + centre)
+        rho = np.hypot(p[:, 0], p[:, 1])
+        field = np.arctan2(rho, p[:, 2])
+        if np.any(field >= max_field_rad):
+            return False
+        radius = image_height_mm(field)
+        scale = np.where(rho > 0, radius / np.where(rho > 0, rho, 1.0), 0.0)
+        u, v = p[:, 0] * scale, p[:, 1] * scale
+        return bool(
+            np.all(np.abs(u) <= 0.49 * w)
+            and np.all(np.abs(v) <= 0.49 * h)
+            and np.all(radius <= circle)
+        )
+
+    if spot == (0, 0) or not fits(0.0):
+        return pose_at(0.0)
+    lo, hi = 0.0, max_field_rad
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+    return pose_at(lo)
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Return the smallest rotation (3, 3) that turns unit vector ``a`` into unit vector ``b``."""
+    axis = np.cross(a, b)
+    s, c = float(np.linalg.norm(axis)), float(np.dot(a, b))
+    if s < 1e-15:
+        return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    k = axis / s
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+
+
+def _outline_edges(outline: np.ndarray, per_edge: int = 16) -> np.ndarray:
+    """Points along the outline's four edges (a wide lens bends straight edges), shape (4 per_edge, 3)."""
+    t = np.linspace(0.0, 1.0, per_edge, endpoint=False)[:, None]
+    return np.concatenate(
+        [outline[i] + t * (outline[(i + 1) % 4] - outline[i]) for i in range(4)], axis=0
+    )
 
 
 def _outline(target: Target) -> np.ndarray:

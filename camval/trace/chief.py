@@ -19,7 +19,13 @@ import numpy as np
 from camval.optics.paraxial import ParaxialData
 from camval.trace.tracer import ALIVE, LensGeometry, TraceResult, trace_rays
 
-__all__ = ["ChiefRays", "max_chief_field_rad", "object_space_origin", "trace_chief_rays"]
+__all__ = [
+    "ChiefRays",
+    "chief_rays_through_points",
+    "max_chief_field_rad",
+    "object_space_origin",
+    "trace_chief_rays",
+]
 
 
 @dataclass(frozen=True)
@@ -188,3 +194,51 @@ def object_space_origin(
     d = aim - obj
     d /= np.linalg.norm(d, axis=-1, keepdims=True)
     return np.broadcast_to(obj, aim.shape).copy(), d
+
+
+def chief_rays_through_points(
+    g: LensGeometry, par: ParaxialData, rho: np.ndarray, z: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Find the object-space chief rays through scene points in the meridional plane.
+
+    Parameters
+    ----------
+    g : LensGeometry
+    par : ParaxialData
+    rho, z : ndarray of shape (N,)
+        Points ``(0, rho, z)`` in the lens frame, mm (``z`` in front of the lens).
+
+    Returns
+    -------
+    origin, direction : ndarray of shape (N, 3)
+        A point on each chief ray and its direction toward the lens.
+    found : ndarray of bool, shape (N,)
+        The chief ray through the point exists (secant converged to 1e-8 mm).
+    """
+    lam = par.wavelength_nm
+
+    def height(phi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        o, d, ok = _from_stop(g, par, phi, lam)
+        t = (z - o[:, 2]) / np.where(d[:, 2] != 0, d[:, 2], 1.0)
+        return o[:, 1] + t * d[:, 1] - rho, o, d, ok
+
+    # start from the paraxial slope through the entrance pupil and iterate (secant)
+    # (the ray from (rho, z) toward the pupil descends: its slope is -rho / Δz)
+    theta = np.arctan2(-rho, par.entrance_pupil_z_mm - z)
+    phi_tab = np.linspace(-math.radians(89.0), math.radians(89.0), 2049)
+    o, d, ok = _from_stop(g, par, phi_tab, lam)
+    th_tab = np.arctan2(d[:, 1], d[:, 2])
+    good = ok & np.isfinite(th_tab)
+    order = np.argsort(th_tab[good])
+    phi = np.interp(theta, th_tab[good][order], phi_tab[good][order])
+    f0, *_ = height(phi)
+    phi1 = phi + 1e-6
+    for _ in range(30):
+        f1, o, d, ok = height(phi1)
+        slope = (f1 - f0) / np.where(phi1 != phi, phi1 - phi, 1.0)
+        nxt = np.where(slope != 0, phi1 - f1 / np.where(slope != 0, slope, 1.0), phi1)
+        phi, f0, phi1 = phi1, f1, nxt
+        if np.all(np.abs(f1) < 1e-10):
+            break
+    f1, o, d, ok = height(phi1)
+    return o, d, ok & (np.abs(f1) < 1e-8)

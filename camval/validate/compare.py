@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from camval.calibrate.opencv import project_points
-from camval.validate.truth import LensTruth
+from camval.trace.mapping import LensTruth
 
 __all__ = [
     "CameraIntrinsics",

@@ -23,17 +23,29 @@ from camval.errors import CamvalError
 from camval.optics.library import load_lens
 from camval.optics.paraxial import ParaxialData, paraxial_analysis
 from camval.optics.prescription import Prescription
-from camval.render.views import render_views
+from camval.render.views import (
+    board_poses,
+    default_distance_mm,
+    focus_for_distance,
+    render_views,
+)
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import Checkerboard, load_target
+from camval.targets.poses import Pose
 from camval.trace.analysis import relative_illumination
+from camval.trace.mapping import (
+    LensTruth,
+    NonCentrality,
+    lens_truth,
+    needs_angle_model,
+    non_centrality,
+)
 from camval.validate.compare import (
     CameraIntrinsics,
     distortion_mapping_difference,
     projection_difference,
 )
 from camval.validate.tolerances import DEFAULT_TOLERANCES, load_tolerances
-from camval.validate.truth import LensTruth, lens_truth
 
 __all__ = [
     "Comparison",
@@ -43,6 +55,14 @@ __all__ = [
     "compare_real",
     "validate",
 ]
+
+
+# boards for ``target="auto"``, smallest first: the first whose squares image at
+# MIN_SQUARE_PX or more where a central model holds is used. Below about 40 px a
+# square, the corner finders' error grows (measured: 0.19 px RMS at 20 px squares
+# against under 0.05 px at 70 px).
+AUTO_TARGETS = ("checkerboard_9x6_20mm", "checkerboard_9x6_60mm")
+MIN_SQUARE_PX = 40.0
 
 
 @dataclass(frozen=True)
@@ -114,24 +134,11 @@ class LensValidation:
 def choose_camera_model(truth: LensTruth, sensor: SensorModel) -> tuple[str, str]:
     """Return the model family the lens needs on this sensor, and why.
 
-    A lens whose field at the sensor's corner passes 60°, or whose real image height
-    there departs from ``f_eq tan θ`` by more than 15 %, needs an angle-based model
-    (Kannala-Brandt fisheye); others a pinhole model with Brown-Conrady distortion.
+    Kannala-Brandt fisheye where :func:`camval.trace.mapping.needs_angle_model` says
+    the lens needs an angle-based model; else pinhole with Brown-Conrady distortion.
     """
-    corner = sensor.half_diagonal_mm / sensor.pixel_pitch_mm
-    theta = float(truth.field_of_radius(min(corner, truth.height_px[-1])))
-    rect = truth.f_eq_px * math.tan(theta) if theta < math.pi / 2 else math.inf
-    h = min(corner, float(truth.height_px[-1]))
-    dist = abs(h - rect) / rect if math.isfinite(rect) and rect > 0 else math.inf
-    if math.degrees(theta) > 60 or dist > 0.15:
-        return (
-            "fisheye",
-            f"field {math.degrees(theta):.1f}° and {100 * dist:.1f} % distortion at the sensor corner",
-        )
-    return (
-        "pinhole5",
-        f"field {math.degrees(theta):.1f}° and {100 * dist:.1f} % distortion at the sensor corner",
-    )
+    wide, why = needs_angle_model(truth, sensor)
+    return ("fisheye" if wide else "pinhole5"), why
 
 
 def _lens_provenance(p: Prescription) -> dict[str, Any]:
@@ -257,7 +264,7 @@ def _model_comparisons(
 def validate(
     lens: str | Path | Prescription,
     *,
-    target: str = "checkerboard_9x6_20mm",
+    target: str = "auto",
     poses: int = 15,
     model: str = "geometric",
     camera_model: str = "auto",
@@ -279,27 +286,42 @@ def validate(
         Every comparison with its tolerance and verdict, and the plot data.
     """
     p = lens if isinstance(lens, Prescription) else load_lens(lens)
-    board = load_target(target)
-    if not isinstance(board, Checkerboard):
-        raise CamvalError(
-            f"{board.name}: validate renders checkerboards; give a checkerboard target"
-        )
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     tol = load_tolerances(tolerances, p.name)
+    budget = 0.8 * tol["non_centrality_px"]
+    candidates = AUTO_TARGETS if target == "auto" else (target,)
+    for name in candidates:
+        board = load_target(name)
+        if not isinstance(board, Checkerboard):
+            raise CamvalError(
+                f"{board.name}: validate renders checkerboards; give a checkerboard target"
+            )
+        par, pose_set, nc = _central_poses(
+            p, board, sensor, poses, f_number, focus_mm, seed, budget
+        )
+        square_px = par.f_eq_mm / sensor.pixel_pitch_mm * board.square_size_mm
+        square_px /= nc.reference_distance_mm
+        if square_px >= MIN_SQUARE_PX:
+            break
+    target_reason = (
+        "as asked"
+        if target != "auto"
+        else f"squares {square_px:.0f} px at {nc.reference_distance_mm:.0f} mm, where a central "
+        f"model holds to {nc.max_px:.2f} px (at least {MIN_SQUARE_PX:.0f} px wanted)"
+    )
     views = render_views(
         p,
         board,
         sensor=sensor,
         model=model,
-        n_poses=poses,
+        poses=pose_set,
         spp=spp,
         f_number=f_number,
-        focus_mm=focus_mm,
+        focus_mm=par.focus_mm,
         seed=seed,
         progress=progress,
     )
-    par: ParaxialData = views.paraxial
-    truth = lens_truth(p, par, sensor)
+    truth = lens_truth(p, par, sensor, object_distance_mm=nc.reference_distance_mm)
     chosen, why = (
         (camera_model, "as asked") if camera_model != "auto" else choose_camera_model(truth, sensor)
     )
@@ -320,30 +342,18 @@ def validate(
             f"{sum(v.found for v in cal.views)} of {len(cal.views)} views",
         )
     )
-    # non-centrality: a central model sees the lens from one point, but the entrance
-    # pupil moves with field; between the nearest and farthest boards the image of
-    # the widest field shifts by f Δ sin θ (1/D_near - 1/D_far)
-    distances = np.array([np.linalg.norm(v.pose.t_mm) for v in views.views])
-    theta_max = float(
-        truth.field_of_radius(
-            min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm)
-        )
-    )
-    nc = (
-        truth.f_eq_px
-        * truth.entrance_pupil_shift_mm
-        * math.sin(theta_max)
-        * abs(1 / distances.min() - 1 / distances.max())
-    )
+    near, far = nc.distance_range_mm
     comps.append(
         Comparison(
             "non_centrality",
-            nc,
+            nc.max_px,
             tol["non_centrality_px"],
             "px",
-            nc <= tol["non_centrality_px"],
-            f"entrance pupil moves {truth.entrance_pupil_shift_mm:.3f} mm over the field; boards at "
-            f"{distances.min():.0f} to {distances.max():.0f} mm",
+            nc.max_px <= tol["non_centrality_px"],
+            f"largest image shift of a board corner between its own distance and the "
+            f"{nc.reference_distance_mm:.0f} mm the comparisons use (RMS {nc.rms_px:.3f} px; "
+            f"corners at {near:.0f} to {far:.0f} mm; the entrance pupil moves "
+            f"{truth.entrance_pupil_shift_mm:.3f} mm over the field)",
         )
     )
     # falloff: flat field through the same lens, fitted, against the relative illumination
@@ -365,6 +375,7 @@ def validate(
     settings = {
         "lens": _lens_provenance(p),
         "target": board.name,
+        "target_reason": target_reason,
         "poses": poses,
         "model": model,
         "camera_model": chosen,
@@ -376,11 +387,48 @@ def validate(
         "f_number": par.f_number,
         "focus_mm": None if math.isinf(par.focus_mm) else par.focus_mm,
         "f_eq_mm": par.f_eq_mm,
+        "board_distance_mm": {
+            "reference": nc.reference_distance_mm,
+            "nearest": nc.distance_range_mm[0],
+            "farthest": nc.distance_range_mm[1],
+        },
         "seed": seed,
         "tolerances": tol,
         "calibration": cal.as_dict(),
     }
     return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
+
+
+def _central_poses(
+    p: Prescription,
+    board: Checkerboard,
+    sensor: SensorModel,
+    count: int,
+    f_number: float | None,
+    focus_mm: float | None,
+    seed: int,
+    budget_px: float,
+) -> tuple[ParaxialData, list[Pose], NonCentrality]:
+    """Poses far enough that a central model holds to ``budget_px``.
+
+    Start where the board spans 55 % of the frame; while the non-centrality over the
+    corners of all views exceeds the budget, move the boards out. The shift falls as
+    1/D for a set scaled as a whole but as 1/D² for boards of fixed size (their depth
+    spread shrinks relative to D), so each step moves out by the square root of the
+    excess. A lens whose pupil barely moves keeps the first distance.
+    """
+    par = paraxial_analysis(p, f_number=f_number, focus_mm=focus_mm)
+    distance = default_distance_mm(board, par.f_eq_mm, sensor)
+    for _ in range(10):
+        focus = focus_for_distance(p, distance, f_number=f_number) if focus_mm is None else focus_mm
+        par = paraxial_analysis(p, f_number=f_number, focus_mm=focus)
+        pose_set = board_poses(p, par, board, sensor, count=count, distance_mm=distance, seed=seed)
+        pts = np.concatenate([q.to_cam(board.corners_mm) for q in pose_set])
+        nc = non_centrality(p, par, sensor, pts)
+        if nc.max_px <= budget_px:
+            break
+        distance *= 1.05 * math.sqrt(nc.max_px / budget_px)
+    return par, pose_set, nc
 
 
 def _calibrate(
@@ -406,10 +454,16 @@ def _falloff_comparison(
     f_number: float | None,
     seed: int,
 ) -> tuple[Comparison, dict[str, Any]]:
-    """Compare the fitted falloff with the traced relative illumination, over the sensor."""
-    radii_px = np.linspace(
-        0, min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm), 15
-    )
+    """Compare the measured falloff with the traced relative illumination, over the sensor.
+
+    The measured falloff is the flat field's radial profile about the fitted centre
+    (:class:`camval.calibrate.vignetting.VignettingResult`); the r⁶ polynomial's
+    departure from it is reported alongside (a correction format, not the lens).
+    """
+    top = min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm)
+    if fall.profile_radius_px:
+        top = min(top, fall.profile_radius_px[-1])
+    radii_px = np.linspace(0, top, 15)
     ri = relative_illumination(
         p,
         heights=15,
@@ -419,12 +473,19 @@ def _falloff_comparison(
         samples=128,
         seed=seed,
     )
-    fitted = fall.falloff(radii_px)
-    fdiff = float(np.max(np.abs(fitted - ri.relative_illumination)))
-    detail = f"fitted centre ({fall.center_px[0]:.1f}, {fall.center_px[1]:.1f}) px; " + (
-        "flare not measurable (no dark reference)"
-        if fall.flare_offset is None
-        else f"flare {fall.flare_offset:.3g}"
+    measured = fall.measured_falloff(radii_px)
+    polynomial = fall.falloff(radii_px)
+    diff = np.abs(measured - ri.relative_illumination)
+    fdiff = float(np.max(diff)) if np.isfinite(diff).all() else math.inf
+    poly_dev = float(np.nanmax(np.abs(polynomial - measured)))
+    detail = (
+        f"measured radial profile about the fitted centre ({fall.center_px[0]:.1f}, "
+        f"{fall.center_px[1]:.1f}) px; the r⁶ polynomial departs from it by up to {poly_dev:.3f}; "
+        + (
+            "flare not measurable (no dark reference)"
+            if fall.flare_offset is None
+            else f"flare {fall.flare_offset:.3g}"
+        )
     )
     comp = Comparison(
         "falloff_vs_relative_illumination",
@@ -436,7 +497,9 @@ def _falloff_comparison(
     )
     data = {
         "radius_px": radii_px.tolist(),
-        "fitted": fitted.tolist(),
+        "measured": [None if not np.isfinite(v) else float(v) for v in measured],
+        "fitted": polynomial.tolist(),
+        "polynomial_departure_max": poly_dev,
         "relative_illumination": ri.relative_illumination.tolist(),
         "cos4": ri.cos4.tolist(),
     }

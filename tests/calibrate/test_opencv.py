@@ -198,15 +198,27 @@ def test_charuco_partial_views():
 
 
 def test_fisheye_lens_rendered_and_calibrated():
+    # boards placed by field out to the image circle, far enough off (450 mm, the
+    # large board) that the fisheye's moving entrance pupil stays below 1 px
     sensor = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0)
+    board = load_target("checkerboard_9x6_60mm")
     rs = render_views(
-        load_lens("fisheye.10mm"), BOARD, sensor=sensor, model="geometric", n_poses=7, spp=8, seed=5
+        load_lens("fisheye.10mm"),
+        board,
+        sensor=sensor,
+        model="geometric",
+        n_poses=7,
+        distance_mm=450.0,
+        spp=8,
+        seed=5,
     )
     dets = [
-        detect_checkerboard(v.dn, BOARD.inner_corners, name=str(k)) for k, v in enumerate(rs.views)
+        detect_checkerboard(v.dn, board.inner_corners, name=str(k)) for k, v in enumerate(rs.views)
     ]
-    assert sum(d.found for d in dets) >= 3
-    r = calibrate_opencv(dets, BOARD.corners_mm, (640, 480), camera_model="fisheye")
+    assert sum(d.found for d in dets) >= 5
+    corners = np.concatenate([np.array(v["corners_cam_mm"]) for v in rs.truth["views"]])
+    assert np.degrees(np.arctan2(np.hypot(corners[:, 0], corners[:, 1]), corners[:, 2])).max() > 65
+    r = calibrate_opencv(dets, board.corners_mm, (640, 480), camera_model="fisheye")
     assert r.rms_px < 0.3
     assert r.fx == pytest.approx(rs.truth["f_eq_mm"] / sensor.pixel_pitch_mm, rel=0.01)
     assert (r.cx, r.cy) == pytest.approx(sensor.principal_point_px, abs=3.0)

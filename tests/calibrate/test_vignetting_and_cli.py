@@ -223,3 +223,26 @@ def test_calibrate_from_raw_dng(tmp_path, capsys):
     assert all(v["found"] for v in doc["views"])
     truth = json.loads((tmp_path / "truth.json").read_text())
     assert doc["fx"] == pytest.approx(truth["f_eq_mm"] / truth["pixel_pitch_mm"], rel=0.01)
+
+
+def test_measured_profile_follows_an_image_circle_the_polynomial_cannot():
+    # a fisheye-like falloff: cos^4 of a 10 mm equidistant lens, cut off at 300 px
+    h, w = 480, 640
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot(xx - 319.5, yy - 239.5)
+    theta = r / 500.0
+    true = np.cos(theta) ** 4 * np.clip((300.0 - r) / 6.0 + 0.5, 0.0, 1.0)
+    img = 1000.0 * true + np.random.default_rng(1).normal(0, 5, true.shape)
+    fit = fit_vignetting([img], auto_dark=False)
+    radii = np.linspace(0, 320, 81)
+    expected = np.cos(radii / 500.0) ** 4 * np.clip((300.0 - radii) / 6.0 + 0.5, 0.0, 1.0)
+    measured = fit.measured_falloff(radii)
+    # at the cliff's kinks, interpolation between annuli 4 px apart on a slope of
+    # 1/6 per px errs by up to slope x 4 px / 4 = 0.042
+    assert np.nanmax(np.abs(measured - expected)) < 0.05
+    inside = radii < 280
+    assert np.max(np.abs(measured[inside] - expected[inside])) < 3e-3
+    # the r^6 polynomial cannot follow the cliff
+    assert np.max(np.abs(fit.falloff(radii) - expected)) > 0.1
+    doc = fit.as_dict()
+    assert len(doc["profile"]["radius_px"]) == len(doc["profile"]["falloff"]) > 20

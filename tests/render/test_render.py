@@ -404,3 +404,34 @@ def test_torch_device_render_matches_numpy(target_name):
         assert isinstance(on_torch, np.ndarray)
         # same samples and formulas; torch may round an operation one ulp differently
         assert np.max(np.abs(on_torch - ref)) <= 1e-9 * ref.max(), kind
+
+
+def test_wide_lens_boards_are_placed_by_field_out_to_the_image_circle():
+    from camval.optics.paraxial import paraxial_analysis
+    from camval.render.views import board_poses
+    from camval.trace.mapping import lens_truth
+
+    p = load_lens("fisheye.10mm")
+    sensor = SensorModel()
+    board = load_target("checkerboard_9x6_60mm")
+    par = paraxial_analysis(p, f_number=8.0, focus_mm=500.0)
+    poses = board_poses(p, par, board, sensor, count=9, distance_mm=500.0, seed=2)
+    truth = lens_truth(p, par, sensor)
+    circle_px = truth.height_px[-1]
+    widest = []
+    for k, q in enumerate(poses):
+        c = q.to_cam(board.corners_mm)
+        theta = np.arctan2(np.hypot(c[:, 0], c[:, 1]), c[:, 2])
+        r_px = np.interp(theta, truth.field_rad, truth.height_px)
+        scale = r_px / np.hypot(c[:, 0], c[:, 1])
+        u, v = c[:, 0] * scale, c[:, 1] * scale
+        # every corner images inside the frame and inside the image circle
+        assert np.all(np.abs(u) < sensor.width_px / 2) and np.all(np.abs(v) < sensor.height_px / 2)
+        assert np.all(r_px < circle_px)
+        # the board centre stands at the nominal distance (the first without spread)
+        centre = q.to_cam(board.corners_mm.mean(axis=0))
+        if k == 0:
+            assert np.linalg.norm(centre) == pytest.approx(500.0, rel=1e-9)
+        widest.append(math.degrees(theta.max()))
+    # corner views reach far beyond what a pinhole placement gives (58° at the frame corner)
+    assert max(widest) > 65.0

@@ -132,11 +132,17 @@ def test_fisheye_with_a_pinhole_model_fails():
     assert not r.passed
     failed = {c.name for c in r.comparisons if not c.passed}
     assert {"distortion_mapping_max", "projection_difference_max"} <= failed
-    auto = validate(
-        "fisheye.10mm", size=(640, 480), pixel_um=40.0, camera_model="auto", poses=10, spp=8
-    )
-    assert auto.settings["camera_model"] == "fisheye"
-    # the angle-based model fits the fisheye far better than the pinhole model does
-    value = {c.name: c.value for c in auto.comparisons}
-    pinhole = {c.name: c.value for c in r.comparisons}
-    assert value["projection_difference_rms"] < pinhole["projection_difference_rms"] / 100
+
+
+def test_fisheye_passes_with_auto():
+    """The shipped fisheye with the defaults: auto picks the angle-based model and the large board."""
+    r = validate("fisheye.10mm")
+    failed = {c.name: c.value for c in r.comparisons if not c.passed}
+    assert r.passed, failed
+    assert r.settings["camera_model"] == "fisheye"
+    # the 20 mm board's squares would image at 20 px where a central model holds
+    assert r.settings["target"] == "checkerboard_9x6_60mm"
+    value = {c.name: c.value for c in r.comparisons}
+    assert value["non_centrality"] <= 0.8
+    # boards reach the image circle: the mapping is compared out to 74°
+    assert max(r.data["distortion"]["field_deg"]) > 70.0

@@ -1,0 +1,237 @@
+"""The prescription-derived camera: where each pixel looks, and how bright it is.
+
+From the real chief rays (aimed at the real stop centre): the radial map between
+the field angle at which the paraxial entrance pupil (the origin of a central
+camera) sees a scene point and the point's image height on the sensor, inverted for
+pixels. This is what a calibrated camera is compared with.
+
+The map depends on where the scene points lie, because the entrance pupil moves
+with field (the lens is not quite central): by default the points lie on the
+focused object plane (or at infinity); ``object_distance_mm`` puts them at one
+distance from the entrance pupil instead, which is where boards that face the lens
+lie. The difference between two distances is the non-centrality a central model
+cannot follow.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from camval.optics.paraxial import ParaxialData
+from camval.optics.prescription import Prescription
+from camval.sensor.spec import SensorModel
+from camval.trace.analysis import distortion_curve, reachable_field_rad
+from camval.trace.chief import chief_rays_through_points
+from camval.trace.tracer import ALIVE, LensGeometry, lens_geometry, trace_rays
+
+__all__ = ["LensTruth", "NonCentrality", "lens_truth", "needs_angle_model", "non_centrality"]
+
+
+@dataclass(frozen=True)
+class LensTruth:
+    """The radial mapping of the real lens on a sensor.
+
+    Attributes
+    ----------
+    field_rad : ndarray of shape (F,)
+        Field angles from the axis to the widest the sensor (or the lens) reaches.
+    height_px : ndarray of shape (F,)
+        Real chief-ray image height, px (monotonic).
+    f_eq_px : float
+        Pinhole-equivalent focal length, px.
+    principal_point_px : tuple of float
+    covers_sensor : bool
+        False when the lens's chief rays do not reach the sensor's corners.
+    entrance_pupil_shift_mm : float
+        How far the entrance pupil moves between the axis and the widest field.
+    """
+
+    field_rad: np.ndarray
+    height_px: np.ndarray
+    f_eq_px: float
+    principal_point_px: tuple[float, float]
+    covers_sensor: bool
+    entrance_pupil_shift_mm: float
+
+    def field_of_radius(self, radius_px: np.ndarray) -> np.ndarray:
+        """Field angle (rad) of pixels at ``radius_px`` from the principal point (NaN beyond)."""
+        r = np.asarray(radius_px, dtype=float)
+        out = np.interp(r, self.height_px, self.field_rad)
+        return np.where(r <= self.height_px[-1], out, np.nan)
+
+    def rays_of_pixels(self, uv: np.ndarray) -> np.ndarray:
+        """Return unit camera-frame directions (..., 3) that the real lens images at pixels (..., 2)."""
+        cu, cv = self.principal_point_px
+        du, dv = uv[..., 0] - cu, uv[..., 1] - cv
+        r = np.hypot(du, dv)
+        theta = self.field_of_radius(r)
+        c = np.where(r > 0, du / np.where(r > 0, r, 1.0), 0.0)
+        s = np.where(r > 0, dv / np.where(r > 0, r, 1.0), 0.0)
+        st = np.sin(theta)
+        return np.stack([st * c, st * s, np.cos(theta)], axis=-1)
+
+
+def needs_angle_model(truth: LensTruth, sensor: SensorModel) -> tuple[bool, str]:
+    """Say whether the lens needs an angle-based camera model on this sensor, and why.
+
+    A lens whose field at the sensor's corner passes 60°, or whose real image height
+    there departs from ``f_eq tan θ`` by more than 15 %, needs an angle-based model
+    (and boards placed by field angle); others a pinhole model with Brown-Conrady
+    distortion.
+    """
+    corner = sensor.half_diagonal_mm / sensor.pixel_pitch_mm
+    h = min(corner, float(truth.height_px[-1]))
+    theta = float(truth.field_of_radius(h))
+    rect = truth.f_eq_px * math.tan(theta) if theta < math.pi / 2 else math.inf
+    dist = abs(h - rect) / rect if math.isfinite(rect) and rect > 0 else math.inf
+    why = f"field {math.degrees(theta):.1f}° and {100 * dist:.1f} % distortion at the sensor corner"
+    return bool(math.degrees(theta) > 60 or dist > 0.15), why
+
+
+def lens_truth(
+    p: Prescription,
+    par: ParaxialData,
+    sensor: SensorModel,
+    samples: int = 121,
+    *,
+    object_distance_mm: float | None = None,
+) -> LensTruth:
+    """Trace the chief-ray mapping out to the sensor's corner (or the lens's limit).
+
+    Parameters
+    ----------
+    p : Prescription
+    par : ParaxialData
+        Focus (image plane) and f-number.
+    sensor : SensorModel
+    samples : int
+        Field angles from the axis to the widest.
+    object_distance_mm : float, optional
+        Scene points at this distance from the paraxial entrance pupil (mm); default:
+        on the focused object plane (at infinity for an infinity focus).
+    """
+    g = lens_geometry(p, par)
+    pitch = sensor.pixel_pitch_mm
+    corner_mm = sensor.half_diagonal_mm
+    limit = reachable_field_rad(par, g)
+    # the field at the sensor corner, from the paraxial estimate refined by the trace
+    theta_corner = min(
+        limit, math.atan(corner_mm / par.f_eq_mm) * 1.5 if par.f_eq_mm > 0 else limit
+    )
+    fields = np.linspace(0.0, math.degrees(theta_corner) * 0.999, samples)
+    if object_distance_mm is None:
+        c = distortion_curve(
+            p, field_deg=fields, focus_mm=par.focus_mm, wavelength_nm=par.wavelength_nm
+        )
+        h_mm, ep = c.image_height_mm, c.entrance_pupil_z_mm
+    else:
+        h_mm, ep = _mapping_at_distance(g, par, np.radians(fields), object_distance_mm)
+    h = np.abs(h_mm) / pitch
+    # keep the monotonic part (a field without a chief ray ends it)
+    keep = np.concatenate([[True], np.diff(h) > 0]) & np.isfinite(h)
+    end = int(np.argmin(keep)) if not keep.all() else len(h)
+    h, th = h[:end], np.radians(fields[:end])
+    covers = h[-1] * pitch >= corner_mm
+    ep = ep[:end]
+    return LensTruth(
+        th,
+        h,
+        par.f_eq_mm / pitch,
+        sensor.principal_point_px,
+        bool(covers),
+        float(np.nanmax(ep) - np.nanmin(ep)),
+    )
+
+
+def _mapping_at_distance(
+    g: LensGeometry, par: ParaxialData, theta: np.ndarray, distance_mm: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Image height (mm, NaN where none) and axis crossing of chief rays from points at one distance."""
+    if not distance_mm > 0:
+        raise ValueError(f"object distance must be > 0 mm, got {distance_mm}")
+    rho = distance_mm * np.sin(theta)
+    z = par.entrance_pupil_z_mm - distance_mm * np.cos(theta)
+    o, d, ok = chief_rays_through_points(g, par, rho, z)
+    start = np.stack([np.zeros_like(rho), rho, z], axis=-1)
+    d = o - start
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    img = trace_rays(g, start, d, wavelength_nm=par.wavelength_nm, to_z_mm=par.image_plane_z_mm)
+    found = ok & (img.status == ALIVE)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = start[:, 2] - start[:, 1] * d[:, 2] / d[:, 1]
+    cross = np.where(theta == 0, par.entrance_pupil_z_mm, cross)
+    return np.where(found, img.origin[:, 1], np.nan), np.where(found, cross, np.nan)
+
+
+@dataclass(frozen=True)
+class NonCentrality:
+    """How far scene points at their own distances stray from one central camera.
+
+    Attributes
+    ----------
+    max_px, rms_px : float
+        Largest and RMS image shift between each point's real image (the chief-ray
+        map at the point's own distance) and its image by the map at
+        ``reference_distance_mm``: what no central model can follow.
+    reference_distance_mm : float
+        The median distance of the points from the paraxial entrance pupil.
+    distance_range_mm : tuple of float
+        Nearest and farthest point.
+    """
+
+    max_px: float
+    rms_px: float
+    reference_distance_mm: float
+    distance_range_mm: tuple[float, float]
+
+
+def non_centrality(
+    p: Prescription,
+    par: ParaxialData,
+    sensor: SensorModel,
+    points_cam_mm: np.ndarray,
+    *,
+    distances: int = 5,
+) -> NonCentrality:
+    """Bound the error of a central model over scene points (board corners of all views).
+
+    The chief-ray map is traced at ``distances`` object distances spanning the
+    points' range (evenly in 1/D, over which the map varies almost linearly) and
+    interpolated at each point's distance and field.
+
+    Parameters
+    ----------
+    p : Prescription
+    par : ParaxialData
+    sensor : SensorModel
+    points_cam_mm : ndarray of shape (N, 3)
+        Scene points in the camera frame (origin at the paraxial entrance pupil), mm.
+    distances : int
+        Object distances traced (>= 2).
+    """
+    pts = np.asarray(points_cam_mm, dtype=float).reshape(-1, 3)
+    dist = np.linalg.norm(pts, axis=-1)
+    field = np.arctan2(np.hypot(pts[:, 0], pts[:, 1]), pts[:, 2])
+    ref = float(np.median(dist))
+    near, far = float(dist.min()), float(dist.max())
+    inv = np.linspace(1 / near, 1 / far, max(2, distances)) if far > near else np.array([1 / ref])
+    maps = [lens_truth(p, par, sensor, object_distance_mm=1 / i) for i in inv]
+    ref_map = lens_truth(p, par, sensor, object_distance_mm=ref)
+    top = min(float(m.field_rad[-1]) for m in [*maps, ref_map])
+    keep = field <= top
+    # image height of every point at every traced distance, then linear in 1/D
+    h = np.array([np.interp(field[keep], m.field_rad, m.height_px) for m in maps])
+    if len(inv) > 1:
+        order = np.argsort(inv)
+        own = np.array(
+            [np.interp(1 / d, inv[order], h[order, j]) for j, d in enumerate(dist[keep])]
+        )
+    else:
+        own = h[0]
+    shift = np.abs(own - np.interp(field[keep], ref_map.field_rad, ref_map.height_px))
+    if shift.size == 0:
+        return NonCentrality(0.0, 0.0, ref, (near, far))
+    return NonCentrality(float(shift.max()), float(np.sqrt(np.mean(shift**2))), ref, (near, far))
