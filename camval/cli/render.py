@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from camval.models import LADDER
+
 __all__ = ["parse_size", "register"]
 
 
@@ -28,7 +30,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g.add_argument("--poses", type=int, default=12, help="number of generated board poses (seeded)")
     g.add_argument("--poses-file", default=None, help="explicit poses (.toml with [[view]] tables)")
     p.add_argument(
-        "--model", choices=["pinhole", "thin", "thick", "geometric"], default="geometric"
+        "--model",
+        choices=[*LADDER, "auto"],
+        default="geometric",
+        help="lens model (the fidelity ladder, cheapest first), or auto with --tolerance-px",
+    )
+    p.add_argument(
+        "--tolerance-px",
+        type=float,
+        default=None,
+        help="with --model auto: the largest predicted position or blur error, px",
+    )
+    p.add_argument(
+        "--tolerance-ri",
+        type=float,
+        default=0.02,
+        help="with --model auto: the largest predicted relative-illumination error (default 0.02)",
     )
     p.add_argument(
         "--spp", type=int, default=16, help="samples per pixel (pixel area and aperture)"
@@ -93,6 +110,8 @@ def _render(args: argparse.Namespace) -> int:
         target,
         sensor=sensor,
         model=args.model,
+        tolerance_px=args.tolerance_px,
+        tolerance_ri=args.tolerance_ri,
         poses=poses,
         n_poses=args.poses,
         spp=args.spp,
@@ -106,8 +125,10 @@ def _render(args: argparse.Namespace) -> int:
         progress=not args.quiet,
     )
     focus = rs.truth["focus_mm"]
+    if rs.truth["model_choice"] is not None:
+        print(f"model auto chose {rs.truth['model_choice']['reason']}")
     print(
-        f"Wrote {len(rs.views)} image(s) and truth.json to {args.output} ({args.model} model, "
+        f"Wrote {len(rs.views)} image(s) and truth.json to {args.output} ({rs.truth['model']} model, "
         f"f/{rs.truth['f_number']:.3g}, focus {'infinity' if focus is None else f'{focus:.1f} mm'}, "
         f"f_eq {rs.truth['f_eq_mm']:.4f} mm)"
     )

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from camval.cli.render import parse_size
+from camval.models import LADDER
 
 __all__ = ["register"]
 
@@ -43,7 +44,22 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--poses", type=int, default=15)
     p.add_argument(
-        "--model", choices=["geometric", "thick", "thin", "pinhole"], default="geometric"
+        "--model",
+        choices=[*LADDER, "auto"],
+        default="geometric",
+        help="lens model (the fidelity ladder, cheapest first), or auto with --tolerance-px",
+    )
+    p.add_argument(
+        "--tolerance-px",
+        type=float,
+        default=None,
+        help="with --model auto: the largest predicted position or blur error, px",
+    )
+    p.add_argument(
+        "--tolerance-ri",
+        type=float,
+        default=0.02,
+        help="with --model auto: the largest predicted relative-illumination error (default 0.02)",
     )
     p.add_argument(
         "--camera-model", choices=["auto", "pinhole5", "rational8", "fisheye"], default="auto"
@@ -162,6 +178,8 @@ def _validate(args: argparse.Namespace) -> int:
                 target=args.target,
                 poses=args.poses,
                 model=args.model,
+                tolerance_px=args.tolerance_px,
+                tolerance_ri=args.tolerance_ri,
                 camera_model=args.camera_model,
                 solver=args.solver,
                 spp=args.spp,

@@ -1,37 +1,59 @@
-"""Lens models behind one interface: pinhole, thin lens, thick lens, geometric."""
+"""Lens models behind one interface, the fidelity ladder from pinhole to spectral trace."""
 
 from __future__ import annotations
 
 from typing import Literal
 
 from camval.models.approximate import (
+    PinholeDofModel,
     PinholeModel,
     ThickLensModel,
+    pinhole_dof_model,
     pinhole_model,
     thick_lens_model,
     thin_lens_model,
 )
 from camval.models.base import CameraRays, LensModel, disk_sample
 from camval.models.geometric import GeometricModel, geometric_model
+from camval.models.mapped import MappedModel, mapped_model
+from camval.models.spectral import SpectralModel, spectral_model
 from camval.optics.paraxial import paraxial_analysis
 from camval.optics.prescription import Prescription
 
 __all__ = [
+    "LADDER",
     "CameraRays",
     "GeometricModel",
     "LensModel",
+    "MappedModel",
     "ModelName",
+    "PinholeDofModel",
     "PinholeModel",
+    "SpectralModel",
     "ThickLensModel",
     "disk_sample",
     "geometric_model",
     "make_model",
+    "mapped_model",
+    "pinhole_dof_model",
     "pinhole_model",
+    "spectral_model",
     "thick_lens_model",
     "thin_lens_model",
 ]
 
-ModelName = Literal["pinhole", "thin", "thick", "geometric"]
+ModelName = Literal["pinhole", "pinhole_dof", "thin", "thick", "mapped", "geometric", "spectral"]
+
+# the fidelity ladder, cheapest first
+LADDER: tuple[str, ...] = (
+    "pinhole",
+    "pinhole_dof",
+    "thin",
+    "thick",
+    "mapped",
+    "geometric",
+    "spectral",
+)
 
 
 def make_model(
@@ -52,6 +74,12 @@ def make_model(
     par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number, wavelength_nm=wavelength_nm)
     if kind == "pinhole":
         return pinhole_model(par)
+    if kind == "pinhole_dof":
+        return pinhole_dof_model(par)
+    if kind == "mapped":
+        return mapped_model(p, par, max_film_radius_mm=max_film_radius_mm)
+    if kind == "spectral":
+        return spectral_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
     if kind == "thin":
         return thin_lens_model(par)
     if kind == "thick":
@@ -60,4 +88,4 @@ def make_model(
         return geometric_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
     from camval.errors import CamvalError
 
-    raise CamvalError(f"unknown lens model {kind!r}; use pinhole, thin, thick or geometric")
+    raise CamvalError(f"unknown lens model {kind!r}; use one of {', '.join(LADDER)}")

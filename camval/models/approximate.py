@@ -27,7 +27,15 @@ from camval.models.base import CameraRays, disk_sample
 from camval.optics.approx import thick_lens, thin_lens
 from camval.optics.paraxial import ParaxialData
 
-__all__ = ["PinholeModel", "ThickLensModel", "pinhole_model", "thick_lens_model", "thin_lens_model"]
+__all__ = [
+    "PinholeDofModel",
+    "PinholeModel",
+    "ThickLensModel",
+    "pinhole_dof_model",
+    "pinhole_model",
+    "thick_lens_model",
+    "thin_lens_model",
+]
 
 
 def _film_points(par: ParaxialData, film_xy_mm: np.ndarray) -> np.ndarray:
@@ -166,3 +174,49 @@ def thin_lens_model(par: ParaxialData) -> ThickLensModel:
 def thick_lens_model(par: ParaxialData) -> ThickLensModel:
     """Thick-lens model (EFL, principal planes, f-number from ``par``)."""
     return _from_approx(par, thick=True)
+
+
+@dataclass(frozen=True)
+class PinholeDofModel(PinholeModel):
+    """Pinhole rays, then depth of field as a post-process (Potmesil and Chakravarty 1981).
+
+    The renderer images the scene through the pinhole, then blurs each pixel by its
+    circle of confusion, ``c = A (f_eq / D_f) |D - D_f| / D`` on the film: the cone
+    from a scene point at axial distance D through the entrance pupil (diameter A)
+    cuts the focused plane at D_f in a disk of diameter ``A |D - D_f| / D``, which
+    the lens images at magnification ``f_eq / D_f`` (``c = A f_eq / D`` at infinity
+    focus). See :func:`camval.render.postdof.blur_by_depth`.
+
+    Attributes
+    ----------
+    focus_distance_mm : float
+        Object distance in focus, from the entrance pupil (inf at infinity).
+    pupil_diameter_mm : float
+        Entrance pupil diameter at the f-number.
+    """
+
+    focus_distance_mm: float = math.inf
+    pupil_diameter_mm: float = 0.0
+
+    def coc_diameter_mm(self, distance_mm: np.ndarray) -> np.ndarray:
+        """Circle of confusion on the film (mm) of scene points at axial distances (mm)."""
+        d = np.maximum(np.asarray(distance_mm, dtype=float), 1e-9)
+        f, a = self.f_eq_mm, self.pupil_diameter_mm
+        if math.isinf(self.focus_distance_mm):
+            return f * a / d
+        df = self.focus_distance_mm
+        return a * (f / df) * np.abs(d - df) / d
+
+
+def pinhole_dof_model(par: ParaxialData) -> PinholeDofModel:
+    """Pinhole model with post-process depth of field at the focus and f-number of ``par``."""
+    focus = math.inf if math.isinf(par.focus_mm) else par.entrance_pupil_z_mm - par.object_z_mm
+    return PinholeDofModel(
+        name="pinhole_dof",
+        image_plane_z_mm=par.image_plane_z_mm,
+        centre_z_mm=par.entrance_pupil_z_mm,
+        f_eq_mm=par.f_eq_mm,
+        working_f_number=par.working_f_number,
+        focus_distance_mm=focus,
+        pupil_diameter_mm=par.entrance_pupil.diameter_mm,
+    )

@@ -24,7 +24,7 @@ try:
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
-PINHOLE, THICK, GEOMETRIC = 0, 1, 2
+PINHOLE, THICK, GEOMETRIC, MAPPED = 0, 1, 2, 3
 FLAT, CHECKER = 0, 1
 
 
@@ -103,6 +103,24 @@ def _kernel(  # pragma: no cover - compiled
                     ox, oy, oz = ax, ay, mp[0]
                     ct = b / math.sqrt(b * b + fx * fx + fy * fy)
                     wgt = (math.pi / 4.0) * ct**4 / (mp[4] * mp[4])
+                elif model == MAPPED:
+                    # mp: z_centre, radius step; radii: field angle table (-1 where
+                    # unreached); bounds[:, 0]: weight table
+                    r = math.sqrt(fx * fx + fy * fy)
+                    pos = r / mp[1]
+                    q = min(max(math.floor(pos), 0), nrad - 2)
+                    fr = min(max(pos - q, 0.0), 1.0)
+                    t0, t1 = radii[q], radii[q + 1]
+                    if t0 >= 0 and t1 >= 0 and pos <= nrad - 1:
+                        th = t0 * (1 - fr) + t1 * fr
+                        wgt = bounds[q, 0] * (1 - fr) + bounds[q + 1, 0] * fr
+                        if r > 0:
+                            c, s = fx / r, fy / r
+                        else:
+                            c, s = 1.0, 0.0
+                        st = math.sin(th)
+                        dx, dy, dz = -c * st, -s * st, -math.cos(th)
+                        ox, oy, oz = 0.0, 0.0, mp[0]
                 else:
                     # mp: z_film, z_rear
                     r = math.sqrt(fx * fx + fy * fy)

@@ -90,6 +90,7 @@ def film_irradiance(
     progress: bool = False,
     fused: bool | None = None,
     device: str | None = None,
+    dtype: str = "float64",
 ) -> np.ndarray:
     """Scene irradiance on each pixel (before transmittance and flare), W/m².
 
@@ -114,8 +115,10 @@ def film_irradiance(
         is a checkerboard or a flat field and no ``device`` is named). Both paths
         compute the same.
     device : str, optional
-        Render on torch on this device (``"cpu"``, ``"cuda"``, ``"cuda:1"``), in
-        float64; the result comes back as numpy.
+        Render on torch on this device (``"cpu"``, ``"cuda"``, ``"cuda:1"``); the
+        result comes back as numpy (float64).
+    dtype : {"float64", "float32"}
+        Arithmetic of the torch path (the numpy and fused paths are float64).
 
     Returns
     -------
@@ -128,21 +131,75 @@ def film_irradiance(
     pattern = sample_pattern(spp, seed)
     rng = np.random.default_rng(seed)
     shifts = rng.random((h, w, 4))
+    from camval.models.approximate import PinholeDofModel
+    from camval.models.spectral import SpectralModel
+
+    if isinstance(model, SpectralModel):
+        # each wavelength node with its share of the samples, summed with its weight
+        share = max(1, math.ceil(spp / len(model.members)))
+        return sum(
+            w
+            * film_irradiance(
+                m,
+                par,
+                target,
+                pose,
+                sensor,
+                spp=share,
+                seed=seed * 7919 + k,
+                tile_samples=tile_samples,
+                progress=progress,
+                fused=fused,
+                device=device,
+                dtype=dtype,
+            )
+            for k, (m, w) in enumerate(zip(model.members, model.weights, strict=True))
+        )
+    if isinstance(model, PinholeDofModel):
+        from dataclasses import fields
+
+        from camval.models.approximate import PinholeModel
+        from camval.render.postdof import blur_by_depth, pixel_depth_mm
+
+        pinhole = PinholeModel(**{f.name: getattr(model, f.name) for f in fields(PinholeModel)})
+        sharp = film_irradiance(
+            pinhole,
+            par,
+            target,
+            pose,
+            sensor,
+            spp=spp,
+            seed=seed,
+            tile_samples=tile_samples,
+            progress=progress,
+            fused=fused,
+            device=device,
+            dtype=dtype,
+        )
+        return blur_by_depth(sharp, model, pixel_depth_mm(model, pose, sensor), sensor)
     if fused is None:
+        from camval.models.approximate import PinholeModel, ThickLensModel
+        from camval.models.geometric import GeometricModel
+        from camval.models.mapped import MappedModel
         from camval.render.fused import fused_render_available
 
         fused = (
             device is None
             and fused_render_available()
             and isinstance(target, Checkerboard | FlatField)
+            and isinstance(model, PinholeModel | ThickLensModel | GeometricModel | MappedModel)
         )
+    if dtype != "float64" and device is None:
+        raise RenderError("float32 renders run on torch: give device= as well")
     if fused and device is not None:
         raise RenderError("the fused kernel runs on the CPU with numpy; drop device= or fused=True")
     if fused:
         return _fused(model, target, pose, sensor, pattern, shifts, par.entrance_pupil_z_mm)
     if device is not None:
         ops = get_ops(backend="torch")
-        like = ops.xp.zeros(1, dtype=ops.xp.float64, device=device)
+        if dtype not in ("float64", "float32"):
+            raise RenderError(f"dtype must be float64 or float32, got {dtype!r}")
+        like = ops.xp.zeros(1, dtype=getattr(ops.xp, dtype), device=device)
     else:
         ops = get_ops(backend="numpy")
         like = np.zeros(1)
@@ -181,6 +238,7 @@ def _fused(model, target, pose, sensor, pattern, shifts, z_ep) -> np.ndarray:
     """Run the fused kernel with the parameters of the model and target."""
     from camval.models.approximate import PinholeModel, ThickLensModel
     from camval.models.geometric import GeometricModel
+    from camval.models.mapped import MappedModel
     from camval.render import fused as fk
 
     h, w = sensor.height_px, sensor.width_px
@@ -188,7 +246,12 @@ def _fused(model, target, pose, sensor, pattern, shifts, z_ep) -> np.ndarray:
     radii, bounds = empty, np.zeros((2, 4))
     zs = cs = semis = etas = np.zeros(1)
     skip = np.zeros(1, bool)
-    if isinstance(model, PinholeModel):
+    if isinstance(model, MappedModel):
+        kind, mp = fk.MAPPED, np.array([model.centre_z_mm, model.radius_step_mm])
+        radii = np.nan_to_num(np.asarray(model.field_rad, float), nan=-1.0)
+        bounds = np.zeros((len(radii), 4))
+        bounds[:, 0] = model.weight_sr
+    elif isinstance(model, PinholeModel):
         kind, mp = fk.PINHOLE, np.array([model.centre_z_mm, model.f_eq_mm, model.working_f_number])
     elif isinstance(model, ThickLensModel):
         kind = fk.THICK

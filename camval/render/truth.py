@@ -13,6 +13,8 @@ import numpy as np
 
 from camval.models.approximate import PinholeModel, ThickLensModel
 from camval.models.geometric import GeometricModel
+from camval.models.mapped import MappedModel
+from camval.models.spectral import SpectralModel
 from camval.trace.chief import chief_rays_through_points
 from camval.trace.tracer import trace_rays
 
@@ -32,7 +34,7 @@ def _unrotate(y_merid: np.ndarray, x_merid: np.ndarray, c: np.ndarray, s: np.nda
 
 
 def image_points(
-    model: PinholeModel | ThickLensModel | GeometricModel,
+    model: PinholeModel | ThickLensModel | MappedModel | GeometricModel | SpectralModel,
     points_lens: np.ndarray,
     *,
     normals_lens: np.ndarray | None = None,
@@ -59,6 +61,22 @@ def image_points(
     found : ndarray of bool, shape (N,)
     """
     pts = np.asarray(points_lens, dtype=float)
+    if isinstance(model, SpectralModel):
+        # where points image at the reference wavelength
+        model = model.reference
+    if isinstance(model, MappedModel):
+        v = pts - np.array([0.0, 0.0, model.centre_z_mm])
+        rho = np.hypot(v[:, 0], v[:, 1])
+        theta = np.arctan2(rho, -v[:, 2])
+        ok = np.isfinite(model.field_rad)
+        radii = model.radius_step_mm * np.arange(len(model.field_rad))
+        r = np.interp(theta, model.field_rad[ok], radii[ok])
+        scale = np.where(rho > 0, r / np.where(rho > 0, rho, 1.0), 0.0)
+        xy = -v[:, :2] * scale[:, None]
+        found = (v[:, 2] < 0) & (theta <= model.field_rad[ok][-1])
+        nan = np.full_like(xy, np.nan)
+        xy = np.where(found[:, None], xy, nan)
+        return xy, xy, found
     if isinstance(model, PinholeModel):
         v = pts - np.array([0.0, 0.0, model.centre_z_mm])
         # the film point whose ray (-x, -y, -f_eq) points at the scene point

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -146,11 +146,13 @@ def render_views(
     target: Target,
     *,
     sensor: SensorModel | None = None,
-    model: ModelName = "geometric",
+    model: ModelName | Literal["auto"] = "geometric",
     poses: list[Pose] | None = None,
     n_poses: int = 12,
     distance_mm: float | None = None,
     distance_spread: float = 0.15,
+    tolerance_px: float | None = None,
+    tolerance_ri: float = 0.02,
     spp: int = 16,
     f_number: float | None = None,
     focus_mm: float | None = None,
@@ -169,7 +171,6 @@ def render_views(
     target : Target
     sensor : SensorModel, optional
         Default: 1280 x 960 pixels of 20 µm.
-    model : {"pinhole", "thin", "thick", "geometric"}
     poses : list of Pose, optional
         Explicit poses; else ``n_poses`` are generated (seeded): by a pinhole
         projection, or by field angle through the real mapping for a lens that needs
@@ -180,6 +181,13 @@ def render_views(
         the board spans 55 % of the frame width.
     distance_spread : float
         Generated distances lie within ``±distance_spread`` of the nominal one.
+    model : str
+        A rung of :data:`camval.models.LADDER`, or ``"auto"``: the cheapest rung whose
+        predicted error for this scene stays within ``tolerance_px`` and
+        ``tolerance_ri`` (:func:`camval.models.auto.choose_model`; the choice and its
+        reasons go into the truth document as ``model_choice``).
+    tolerance_px, tolerance_ri : float
+        Tolerances of ``model="auto"`` (px; relative illumination).
     spp : int
         Samples per pixel (pixel area and aperture).
     f_number, focus_mm : float, optional
@@ -230,8 +238,31 @@ def render_views(
             seed=seed,
         )
     views_poses: list[Pose | None] = list(poses) if board else [None]
-    # Fresnel through the geometric model: each ray carries its own transmittance
-    per_ray_fresnel = exposure.transmittance == "fresnel" and model == "geometric"
+    choice = None
+    if model == "auto":
+        from camval.models.auto import choose_model
+
+        if tolerance_px is None:
+            raise RenderError(
+                "--model auto needs a tolerance: give tolerance_px (--tolerance-px T)"
+            )
+        points = np.concatenate([q.to_cam(target.corners_mm) for q in poses]) if board else None
+        choice = choose_model(
+            lens,
+            par,
+            sensor,
+            points,
+            tolerance_px=tolerance_px,
+            tolerance_ri=tolerance_ri,
+            seed=seed,
+        )
+        model = choice.model
+        if progress:
+            import sys
+
+            print(f"model auto: {choice.reason}", file=sys.stderr)
+    # Fresnel through the traces: each ray carries its own transmittance
+    per_ray_fresnel = exposure.transmittance == "fresnel" and model in ("geometric", "spectral")
     lens_model = make_model(
         model,
         lens,
@@ -300,6 +331,7 @@ def render_views(
         "camval_version": __version__,
         "lens": {"name": lens.name, "path": None if lens.path is None else str(lens.path)},
         "model": model,
+        "model_choice": None if choice is None else choice.as_dict(),
         "focus_mm": None if math.isinf(par.focus_mm) else par.focus_mm,
         "f_number": par.f_number,
         "f_eq_mm": par.f_eq_mm,

@@ -37,11 +37,32 @@ class FieldError(CamvalError, ValueError):
 
 
 def reachable_field_rad(par: ParaxialData, geometry: LensGeometry) -> float:
-    """Widest field whose chief ray reaches the image plane through the stop centre."""
+    """Widest field whose chief ray reaches the image plane through the stop centre.
+
+    The chief rays of every field from the axis out to it reach the image plane:
+    the first gap in a scan from the axis ends the range, refined by bisection to
+    1e-9 of the widest angle that leaves the front of the lens. (A lens whose rear
+    elements clip chief rays that its front still passes, such as the telephoto at
+    a close focus, reaches far less than that angle.)
+    """
     limit = max_chief_field_rad(geometry, par)
-    scales = np.linspace(1.0, 0.5, 201)
-    found = trace_chief_rays(geometry, par, limit * scales).found
-    return float(limit * scales[np.argmax(found)]) if found.any() else 0.0
+    if limit <= 0:
+        return 0.0
+    fields = limit * np.linspace(0.0, 1.0, 801)
+    found = trace_chief_rays(geometry, par, fields).found
+    if found.all():
+        return float(limit)
+    first_gap = int(np.argmin(found))
+    if first_gap == 0:
+        return 0.0
+    lo, hi = float(fields[first_gap - 1]), float(fields[first_gap])
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if trace_chief_rays(geometry, par, np.array([mid])).found[0]:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def full_field_rad(p: Prescription, par: ParaxialData, geometry: LensGeometry) -> float:

@@ -23,7 +23,7 @@ import numpy as np
 from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
 from camval.sensor.spec import SensorModel
-from camval.trace.analysis import distortion_curve, reachable_field_rad
+from camval.trace.analysis import FieldError, distortion_curve, reachable_field_rad
 from camval.trace.chief import chief_rays_through_points
 from camval.trace.tracer import ALIVE, LensGeometry, lens_geometry, trace_rays
 
@@ -134,6 +134,11 @@ def lens_truth(
     keep = np.concatenate([[True], np.diff(h) > 0]) & np.isfinite(h)
     end = int(np.argmin(keep)) if not keep.all() else len(h)
     h, th = h[:end], np.radians(fields[:end])
+    if len(h) < 8:
+        raise FieldError(
+            f"{p.name}: chief rays reach the image plane only to {math.degrees(th[-1]):.3g}° at "
+            f"this focus and f-number; no mapping to compare a camera with"
+        )
     covers = h[-1] * pitch >= corner_mm
     ep = ep[:end]
     return LensTruth(

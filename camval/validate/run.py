@@ -63,6 +63,8 @@ __all__ = [
 # against under 0.05 px at 70 px).
 AUTO_TARGETS = ("checkerboard_9x6_20mm", "checkerboard_9x6_60mm")
 MIN_SQUARE_PX = 40.0
+# defocus blur radius the boards' depth spread may cause, px
+MAX_BLUR_RADIUS_PX = 1.5
 
 
 @dataclass(frozen=True)
@@ -267,6 +269,8 @@ def validate(
     target: str = "auto",
     poses: int = 15,
     model: str = "geometric",
+    tolerance_px: float | None = None,
+    tolerance_ri: float = 0.02,
     camera_model: str = "auto",
     solver: str = "opencv",
     spp: int = 16,
@@ -279,6 +283,10 @@ def validate(
     progress: bool = False,
 ) -> LensValidation:
     """Render, calibrate and compare one lens (see the module doc and the README).
+
+    ``model`` is a rung of :data:`camval.models.LADDER` or ``"auto"`` with
+    ``tolerance_px`` (and ``tolerance_ri``): the cheapest rung predicted to image the
+    boards within those tolerances of the full trace.
 
     Returns
     -------
@@ -314,6 +322,8 @@ def validate(
         board,
         sensor=sensor,
         model=model,
+        tolerance_px=tolerance_px,
+        tolerance_ri=tolerance_ri,
         poses=pose_set,
         spp=spp,
         f_number=f_number,
@@ -357,11 +367,12 @@ def validate(
         )
     )
     # falloff: flat field through the same lens, fitted, against the relative illumination
+    rendered_model = views.truth["model"]
     flat = render_views(
         p,
         load_target("flat_field"),
         sensor=sensor,
-        model=model,
+        model=rendered_model,
         spp=spp,
         f_number=f_number,
         focus_mm=par.focus_mm,
@@ -377,7 +388,8 @@ def validate(
         "target": board.name,
         "target_reason": target_reason,
         "poses": poses,
-        "model": model,
+        "model": rendered_model,
+        "model_choice": views.truth["model_choice"],
         "camera_model": chosen,
         "camera_model_reason": why,
         "solver": solver,
@@ -416,13 +428,34 @@ def _central_poses(
     1/D for a set scaled as a whole but as 1/D² for boards of fixed size (their depth
     spread shrinks relative to D), so each step moves out by the square root of the
     excess. A lens whose pupil barely moves keeps the first distance.
+
+    The boards' distances spread by up to ±15 %, less where that would blur them:
+    the spread is held to a defocus blur of at most MAX_BLUR_RADIUS_PX (a long lens
+    at 3.6 m would otherwise blur the nearest boards by 9 px).
     """
+    from camval.models.approximate import pinhole_dof_model
+
     par = paraxial_analysis(p, f_number=f_number, focus_mm=focus_mm)
     distance = default_distance_mm(board, par.f_eq_mm, sensor)
     for _ in range(10):
         focus = focus_for_distance(p, distance, f_number=f_number) if focus_mm is None else focus_mm
         par = paraxial_analysis(p, f_number=f_number, focus_mm=focus)
-        pose_set = board_poses(p, par, board, sensor, count=count, distance_mm=distance, seed=seed)
+        # blur radius (px) per unit relative depth offset, at the focused distance
+        dof = pinhole_dof_model(par)
+        blur_per_spread = (
+            0.5 * float(dof.coc_diameter_mm(np.array([distance * 1.01]))[0]) / 0.01
+        ) / sensor.pixel_pitch_mm
+        spread = min(0.15, MAX_BLUR_RADIUS_PX / blur_per_spread) if blur_per_spread > 0 else 0.15
+        pose_set = board_poses(
+            p,
+            par,
+            board,
+            sensor,
+            count=count,
+            distance_mm=distance,
+            seed=seed,
+            distance_spread=spread,
+        )
         pts = np.concatenate([q.to_cam(board.corners_mm) for q in pose_set])
         nc = non_centrality(p, par, sensor, pts)
         if nc.max_px <= budget_px:

@@ -70,7 +70,7 @@ def test_fused_and_numpy_renders_agree():
     board = load_target("checkerboard_9x6_20mm")
     pose = fronto_pose(board, 22, 600.0)
     tiny = SensorModel(width_px=80, height_px=60, pixel_pitch_um=320.0)
-    for kind in ("pinhole", "thin", "thick", "geometric"):
+    for kind in ("pinhole", "pinhole_dof", "thin", "thick", "mapped", "geometric", "spectral"):
         m = make_model(
             kind, p, f_number=4.0, focus_mm=900.0, max_film_radius_mm=tiny.half_diagonal_mm * 1.01
         )
@@ -395,7 +395,7 @@ def test_torch_device_render_matches_numpy(target_name):
     target = load_target(target_name)
     pose = None if target.kind == "flat_field" else fronto_pose(target, 7, 500.0)
     tiny = SensorModel(width_px=48, height_px=36, pixel_pitch_um=400.0)
-    for kind in ("pinhole", "thin", "thick", "geometric"):
+    for kind in ("pinhole", "pinhole_dof", "thin", "thick", "mapped", "geometric", "spectral"):
         m = make_model(
             kind, p, f_number=4.0, focus_mm=900.0, max_film_radius_mm=tiny.half_diagonal_mm * 1.01
         )

@@ -1,0 +1,361 @@
+"""The fidelity ladder: time against error of every rung, for the shipped lenses.
+
+Usage::
+
+    python benchmarks/ladder.py [--lenses dgauss.50mm wide.22mm telephoto.250mm fisheye.10mm]
+        [--size 640x480] [--pixel-um 40] [--poses 4] [--validate] [--out benchmarks/results]
+
+For each lens: a calibration-like scene (board views at the default distance, f/8,
+focus on the boards; the 60 mm board for a lens that needs an angle-based model)
+and a flat field. The reference is the geometric model at 256 samples per pixel.
+For each rung of the ladder, each sample count and each backend:
+
+* ``render_s``: film irradiance of the board views (model built beforehand;
+  ``setup_s`` is the build: bounds and mapping tables);
+* ``corner_max_px`` / ``corner_rms_px``: detected corners (``cornerSubPix``)
+  against those in the reference images;
+* ``ri_max_pct``: the flat field's measured radial profile against the reference's,
+  max |difference| in per cent of the centre signal.
+
+``--validate`` also runs the full validate pipeline with each rung (10 views, 16
+spp, the same sensor) and records the calibrated fx error and the distortion
+mapping difference against the prescription, and the time. Then ``--model auto``
+is asked for 0.5, 1 and 2 px: the rung chosen, its measured error and its speed-up
+over the geometric rung at the same samples.
+
+Writes ``ladder.json``, ``ladder.md`` (tables) and ``ladder_pareto.png`` into
+``--out`` and prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from camval.calibrate.vignetting import fit_vignetting
+from camval.detect.checkerboard import detect_checkerboard
+from camval.models import LADDER, make_model
+from camval.models.auto import choose_model
+from camval.optics import load_lens, paraxial_analysis
+from camval.render.renderer import film_irradiance
+from camval.render.views import board_poses, default_distance_mm, focus_for_distance
+from camval.sensor.exposure import ExposureSettings, expose
+from camval.sensor.spec import SensorModel
+from camval.targets.definitions import load_target
+from camval.trace.mapping import lens_truth, needs_angle_model
+
+REFERENCE_SPP = 256
+SAMPLE_COUNTS = (4, 16, 64)
+
+
+def _scene(name: str, sensor: SensorModel, count: int):
+    p = load_lens(name)
+    par0 = paraxial_analysis(p, f_number=8.0)
+    wide, _ = needs_angle_model(lens_truth(p, par0, sensor), sensor)
+    board = load_target("checkerboard_9x6_60mm" if wide else "checkerboard_9x6_20mm")
+    distance = default_distance_mm(board, par0.f_eq_mm, sensor) * (3.0 if wide else 1.0)
+    par = paraxial_analysis(p, f_number=8.0, focus_mm=focus_for_distance(p, distance, f_number=8.0))
+    poses = board_poses(p, par, board, sensor, count=count, distance_mm=distance, seed=11)
+    return p, par, board, poses
+
+
+def _render(model, par, target, poses, sensor, spp, **kw):
+    """Return irradiance images and the seconds they took."""
+    t0 = time.perf_counter()
+    images = [
+        film_irradiance(model, par, target, pose, sensor, spp=spp, seed=100 + k, **kw)
+        for k, pose in enumerate(poses)
+    ]
+    return images, time.perf_counter() - t0
+
+
+def _corners(images, board, sensor) -> list[np.ndarray | None]:
+    """Detected corners of noiseless exposures (one exposure for the set)."""
+    exposure = ExposureSettings().resolve_auto(images[0], sensor, tau=1.0, wavelength_nm=587.6)
+    out = []
+    for e in images:
+        dn, _ = expose(e, sensor, exposure, tau=1.0, wavelength_nm=587.6, rng=None)
+        d = detect_checkerboard(dn, board.inner_corners, method="subpix")
+        out.append(d.corners_px if d.found else None)
+    return out
+
+
+def _profile(image: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    return fit_vignetting([image], auto_dark=False).measured_falloff(radii)
+
+
+def _corner_error(got, ref) -> tuple[float, float, int]:
+    diffs = [
+        np.hypot(*(g - r).T)
+        for g, r in zip(got, ref, strict=True)
+        if g is not None and r is not None
+    ]
+    if not diffs:
+        return math.nan, math.nan, 0
+    d = np.concatenate(diffs)
+    return float(d.max()), float(np.sqrt(np.mean(d**2))), len(diffs)
+
+
+def _backends(spp: int) -> list[dict]:
+    out = [{"backend": "fused-numba", "dtype": "float64", "kw": {}}]
+    if spp == 16:
+        out.append({"backend": "numpy", "dtype": "float64", "kw": {"fused": False}})
+        try:
+            import torch
+
+            out.append({"backend": "torch-cpu", "dtype": "float64", "kw": {"device": "cpu"}})
+            out.append(
+                {
+                    "backend": "torch-cpu",
+                    "dtype": "float32",
+                    "kw": {"device": "cpu", "dtype": "float32"},
+                }
+            )
+            if torch.cuda.is_available():
+                for dt in ("float64", "float32"):
+                    out.append(
+                        {"backend": "cuda", "dtype": dt, "kw": {"device": "cuda", "dtype": dt}}
+                    )
+        except ImportError:
+            pass
+    return out
+
+
+def ladder(name: str, sensor: SensorModel, count: int) -> tuple[list[dict], dict]:
+    p, par, board, poses = _scene(name, sensor, count)
+    flat = load_target("flat_field")
+    radius = sensor.half_diagonal_mm * 1.001
+    ref_model = make_model(
+        "geometric", p, focus_mm=par.focus_mm, f_number=8.0, max_film_radius_mm=radius
+    )
+    print(f"{name}: reference (geometric, {REFERENCE_SPP} spp) ...", file=sys.stderr, flush=True)
+    ref_images, ref_s = _render(ref_model, par, board, poses, sensor, REFERENCE_SPP)
+    ref_corners = _corners(ref_images, board, sensor)
+    top = min(
+        sensor.half_diagonal_mm / sensor.pixel_pitch_mm, lens_truth(p, par, sensor).height_px[-1]
+    )
+    radii = np.linspace(0, 0.98 * top, 40)
+    ref_flat = film_irradiance(ref_model, par, flat, None, sensor, spp=REFERENCE_SPP, seed=7)
+    ref_profile = _profile(ref_flat, radii)
+    rows = []
+    for rung in LADDER:
+        t0 = time.perf_counter()
+        m = make_model(rung, p, focus_mm=par.focus_mm, f_number=8.0, max_film_radius_mm=radius)
+        setup = time.perf_counter() - t0
+        # warm the compiled kernels
+        film_irradiance(
+            m, par, board, poses[0], SensorModel(width_px=16, height_px=12), spp=1, seed=0
+        )
+        for spp in SAMPLE_COUNTS:
+            for b in _backends(spp):
+                images, sec = _render(m, par, board, poses, sensor, spp, **b["kw"])
+                got = _corners(images, board, sensor)
+                cmax, crms, n = _corner_error(got, ref_corners)
+                fl = film_irradiance(m, par, flat, None, sensor, spp=spp, seed=7, **b["kw"])
+                ri = float(np.nanmax(np.abs(_profile(fl, radii) - ref_profile))) * 100
+                row = {
+                    "lens": name,
+                    "model": rung,
+                    "spp": spp,
+                    "backend": b["backend"],
+                    "dtype": b["dtype"],
+                    "views": len(poses),
+                    "setup_s": setup,
+                    "render_s": sec,
+                    "corner_max_px": cmax,
+                    "corner_rms_px": crms,
+                    "views_compared": n,
+                    "ri_max_pct": ri,
+                }
+                rows.append(row)
+                print(
+                    f"  {rung:12s} {spp:3d} spp {b['backend']:11s} {b['dtype']:7s} "
+                    f"{sec:7.2f} s  corners max {cmax:6.3f} rms {crms:6.3f} px  RI {ri:6.3f} %",
+                    file=sys.stderr,
+                    flush=True,
+                )
+    pts = np.concatenate([q.to_cam(board.corners_mm) for q in poses])
+    auto = []
+    for tol in (0.5, 1.0, 2.0):
+        choice = choose_model(p, par, sensor, pts, tolerance_px=tol)
+        pick = next(
+            r
+            for r in rows
+            if r["model"] == choice.model and r["spp"] == 16 and r["backend"] == "fused-numba"
+        )
+        geo = next(
+            r
+            for r in rows
+            if r["model"] == "geometric" and r["spp"] == 16 and r["backend"] == "fused-numba"
+        )
+        auto.append(
+            {
+                "tolerance_px": tol,
+                "model": choice.model,
+                "reason": choice.reason,
+                "measured_corner_max_px": pick["corner_max_px"],
+                "measured_ri_max_pct": pick["ri_max_pct"],
+                "speedup_vs_geometric": geo["render_s"] / pick["render_s"],
+            }
+        )
+    return rows, {"lens": name, "reference_render_s": ref_s, "auto": auto}
+
+
+def validate_ladder(name: str, size: tuple[int, int], pixel_um: float) -> list[dict]:
+    from camval.validate.run import validate
+
+    out = []
+    for rung in LADDER:
+        t0 = time.perf_counter()
+        r = validate(name, model=rung, size=size, pixel_um=pixel_um, poses=10, spp=16)
+        sec = time.perf_counter() - t0
+        v = {c.name: c.value for c in r.comparisons}
+        out.append(
+            {
+                "lens": name,
+                "model": rung,
+                "validate_s": sec,
+                "fx_error_pct": v["focal_length_fx"],
+                "mapping_max_px": v["distortion_mapping_max"],
+                "projection_rms_px": v["projection_difference_rms"],
+                "passed": r.passed,
+            }
+        )
+        print(
+            f"  validate {name} {rung:12s} {sec:6.1f} s fx {v['focal_length_fx']:.3f} % "
+            f"mapping max {v['distortion_mapping_max']:.3f} px",
+            file=sys.stderr,
+            flush=True,
+        )
+    return out
+
+
+def _markdown(rows, autos, vals, machine) -> str:
+    lines = [f"Machine: {machine}", ""]
+    lines.append(
+        "| lens | model | spp | backend | dtype | render s | corners max px | corners RMS px | RI max % |"
+    )
+    lines.append("|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        lines.append(
+            f"| {r['lens']} | {r['model']} | {r['spp']} | {r['backend']} | {r['dtype']} | "
+            f"{r['render_s']:.3f} | {r['corner_max_px']:.3f} | {r['corner_rms_px']:.3f} | {r['ri_max_pct']:.3f} |"
+        )
+    lines += [
+        "",
+        "| lens | tolerance px | auto chose | measured corners max px | RI max % | speed-up vs geometric |",
+        "|---|---|---|---|---|---|",
+    ]
+    for a in autos:
+        for q in a["auto"]:
+            lines.append(
+                f"| {a['lens']} | {q['tolerance_px']:g} | {q['model']} | {q['measured_corner_max_px']:.3f} | "
+                f"{q['measured_ri_max_pct']:.3f} | {q['speedup_vs_geometric']:.1f}x |"
+            )
+    if vals:
+        lines += [
+            "",
+            "| lens | model | validate s | fx error % | mapping max px | projection RMS px | passed |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for v in vals:
+            lines.append(
+                f"| {v['lens']} | {v['model']} | {v['validate_s']:.1f} | {v['fx_error_pct']:.3f} | "
+                f"{v['mapping_max_px']:.3f} | {v['projection_rms_px']:.3f} | {v['passed']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _pareto_plot(rows, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lenses = sorted({r["lens"] for r in rows})
+    fig, axes = plt.subplots(1, len(lenses), figsize=(4.2 * len(lenses), 4), squeeze=False)
+    for ax, lens in zip(axes[0], lenses, strict=True):
+        sel = [r for r in rows if r["lens"] == lens and r["backend"] == "fused-numba"]
+        for rung in LADDER:
+            pts = [
+                (r["render_s"], max(r["corner_max_px"], 1e-3)) for r in sel if r["model"] == rung
+            ]
+            if pts:
+                x, y = zip(*pts, strict=True)
+                ax.plot(x, y, "o-", ms=4, label=rung)
+        # the Pareto front: no other point both faster and more accurate
+        cand = sorted(
+            (r["render_s"], r["corner_max_px"]) for r in sel if math.isfinite(r["corner_max_px"])
+        )
+        front, best = [], math.inf
+        for t, e in cand:
+            if e < best:
+                front.append((t, max(e, 1e-3)))
+                best = e
+        if front:
+            fx, fy = zip(*front, strict=True)
+            ax.step(fx, fy, "k--", where="post", lw=1, label="Pareto front")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(lens)
+        ax.set_xlabel("render time of the views, s")
+        ax.set_ylabel("corner error against reference, max px")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument(
+        "--lenses",
+        nargs="+",
+        default=["dgauss.50mm", "wide.22mm", "telephoto.250mm", "fisheye.10mm"],
+    )
+    ap.add_argument("--size", default="640x480")
+    ap.add_argument("--pixel-um", type=float, default=40.0)
+    ap.add_argument("--poses", type=int, default=4)
+    ap.add_argument("--validate", action="store_true")
+    ap.add_argument("--out", default="benchmarks/results")
+    args = ap.parse_args()
+    w, h = (int(v) for v in args.size.split("x"))
+    sensor = SensorModel(width_px=w, height_px=h, pixel_pitch_um=args.pixel_um)
+    machine = (
+        f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()}"
+    )
+    rows, autos, vals = [], [], []
+    for name in args.lenses:
+        r, a = ladder(name, sensor, args.poses)
+        rows += r
+        autos.append(a)
+        if args.validate:
+            vals += validate_ladder(name, (w, h), args.pixel_um)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = {
+        "machine": machine,
+        "size": [w, h],
+        "pixel_um": args.pixel_um,
+        "reference_spp": REFERENCE_SPP,
+        "rows": rows,
+        "auto": autos,
+        "validate": vals,
+    }
+    (out / "ladder.json").write_text(json.dumps(doc, indent=1), encoding="utf-8")
+    md = _markdown(rows, autos, vals, machine)
+    (out / "ladder.md").write_text(md, encoding="utf-8")
+    _pareto_plot(rows, out / "ladder_pareto.png")
+    print(md)
+
+
+if __name__ == "__main__":
+    main()

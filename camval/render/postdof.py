@@ -1,0 +1,96 @@
+"""Depth of field as a post-process on a pinhole image (Potmesil and Chakravarty 1981).
+
+Each pixel is replaced by the mean of the pinhole image over a disk of its own
+circle of confusion (a gather: for the planar targets camval renders there is no
+occlusion to get wrong). The disk radii are quantised to levels a quarter pixel
+apart; each level is one convolution of the whole image, and each pixel takes the
+linear blend of the two levels around its radius.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from camval.models.approximate import PinholeDofModel
+from camval.render.frames import film_from_pixel
+from camval.sensor.spec import SensorModel
+from camval.targets.poses import Pose
+
+__all__ = ["blur_by_depth", "pixel_depth_mm"]
+
+
+def pixel_depth_mm(model: PinholeDofModel, pose: Pose | None, sensor: SensorModel) -> np.ndarray:
+    """Axial distance from the entrance pupil of what each pixel centre sees, shape (H, W).
+
+    The board plane (extended beyond the board, whose background is uniform); the
+    focused distance where the pixel's ray misses the plane, and for a flat field.
+    """
+    h, w = sensor.height_px, sensor.width_px
+    focus = model.focus_distance_mm
+    if pose is None:
+        return np.full((h, w), focus)
+    jj, ii = np.mgrid[0:h, 0:w].astype(float)
+    film = film_from_pixel(np.stack([ii, jj], axis=-1), sensor)
+    # pinhole rays in the camera frame (x right, y down, z forward): film (x, y) looks
+    # toward (-x, -y) in the lens frame, i.e. (-x, +y) in the camera frame
+    d = np.stack([-film[..., 0], film[..., 1], np.full((h, w), model.f_eq_mm)], axis=-1)
+    n = pose.R[:, 2]
+    denom = d @ n
+    s = np.where(np.abs(denom) > 1e-12, (pose.t_mm @ n) / np.where(denom != 0, denom, 1.0), -1.0)
+    depth = s * d[..., 2]
+    return np.where(s > 0, depth, focus)
+
+
+def blur_by_depth(
+    image: np.ndarray, model: PinholeDofModel, depth_mm: np.ndarray, sensor: SensorModel
+) -> np.ndarray:
+    """Blur a pinhole image by each pixel's circle of confusion.
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W)
+    model : PinholeDofModel
+    depth_mm : ndarray of shape (H, W)
+        Axial distance of each pixel's scene point from the entrance pupil.
+    sensor : SensorModel
+
+    Returns
+    -------
+    ndarray of shape (H, W)
+    """
+    import cv2
+
+    radius_px = 0.5 * model.coc_diameter_mm(depth_mm) / sensor.pixel_pitch_mm
+    step = 0.25
+    top = float(np.max(radius_px))
+    if not math.isfinite(top):
+        raise ValueError("a circle of confusion is not finite (scene point at the pupil?)")
+    levels = np.arange(0.0, top + step, step)
+    src = image.astype(np.float64)
+    pos = np.clip(radius_px / step, 0, len(levels) - 1)
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, len(levels) - 1)
+    frac = pos - lo
+    out = np.zeros_like(src)
+    for k, r in enumerate(levels):
+        weight = np.where(lo == k, 1 - frac, 0.0) + np.where(hi == k, frac, 0.0)
+        if not weight.any():
+            continue
+        level = src if r == 0 else cv2.filter2D(src, -1, _disk(r), borderType=cv2.BORDER_REFLECT)
+        out += weight * level
+    return out
+
+
+def _disk(radius_px: float) -> np.ndarray:
+    """Return a normalised disk kernel of a radius in pixels, pixel coverage by 8x supersampling."""
+    half = math.ceil(radius_px + 0.5)
+    fine = 8
+    ax = (np.arange(-half * fine, (half + 1) * fine) + 0.5) / fine - 0.5
+    xx, yy = np.meshgrid(ax, ax)
+    inside = (xx**2 + yy**2 <= radius_px**2).astype(float)
+    k = inside.reshape(2 * half + 1, fine, 2 * half + 1, fine).mean(axis=(1, 3))
+    if k.sum() == 0:
+        k[half, half] = 1.0
+    return k / k.sum()
