@@ -17,11 +17,15 @@ For each rung of the ladder, each sample count and each backend:
 * ``ri_max_pct``: the flat field's measured radial profile against the reference's,
   max |difference| in per cent of the centre signal.
 
-``--validate`` also runs the full validate pipeline with each rung (10 views, 16
+``--validate`` (or ``--validate-only``, which keeps the renders of an existing
+``ladder.json``) also runs the full validate pipeline with each rung (10 views, 16
 spp, the same sensor) and records the calibrated fx error and the distortion
 mapping difference against the prescription, and the time. Then ``--model auto``
 is asked for 0.5, 1 and 2 px: the rung chosen, its measured error and its speed-up
 over the geometric rung at the same samples.
+
+``--models RUNG...`` re-measures only those rungs (and the auto choices) and
+replaces their rows in an existing ``ladder.json``.
 
 Writes ``ladder.json``, ``ladder.md`` (tables) and ``ladder_pareto.png`` into
 ``--out`` and prints the tables.
@@ -129,7 +133,9 @@ def _backends(spp: int) -> list[dict]:
     return out
 
 
-def ladder(name: str, sensor: SensorModel, count: int) -> tuple[list[dict], dict]:
+def ladder(
+    name: str, sensor: SensorModel, count: int, rungs: tuple[str, ...] = LADDER
+) -> tuple[list[dict], dict]:
     p, par, board, poses = _scene(name, sensor, count)
     flat = load_target("flat_field")
     radius = sensor.half_diagonal_mm * 1.001
@@ -146,7 +152,7 @@ def ladder(name: str, sensor: SensorModel, count: int) -> tuple[list[dict], dict
     ref_flat = film_irradiance(ref_model, par, flat, None, sensor, spp=REFERENCE_SPP, seed=7)
     ref_profile = _profile(ref_flat, radii)
     rows = []
-    for rung in LADDER:
+    for rung in rungs:
         t0 = time.perf_counter()
         m = make_model(rung, p, focus_mm=par.focus_mm, f_number=8.0, max_film_radius_mm=radius)
         setup = time.perf_counter() - t0
@@ -182,31 +188,51 @@ def ladder(name: str, sensor: SensorModel, count: int) -> tuple[list[dict], dict
                     file=sys.stderr,
                     flush=True,
                 )
+    return rows, {"lens": name, "reference_render_s": ref_s}
+
+
+def auto_choices(name: str, sensor: SensorModel, count: int, rows: list[dict]) -> list[dict]:
+    """Ask ``--model auto`` for 0.5, 1 and 2 px on the scene; look its rung up in ``rows``.
+
+    The measured error of a rendered rung includes its sampling noise and the corner
+    finder's; at 16 spp the geometric rung itself errs by 0.3 to 1.6 px against the
+    256-sample reference, so the choice is judged at 64 spp and shown at 16 too.
+    """
+    p, par, board, poses = _scene(name, sensor, count)
     pts = np.concatenate([q.to_cam(board.corners_mm) for q in poses])
-    auto = []
+    out = []
     for tol in (0.5, 1.0, 2.0):
         choice = choose_model(p, par, sensor, pts, tolerance_px=tol)
-        pick = next(
-            r
-            for r in rows
-            if r["model"] == choice.model and r["spp"] == 16 and r["backend"] == "fused-numba"
-        )
-        geo = next(
-            r
-            for r in rows
-            if r["model"] == "geometric" and r["spp"] == 16 and r["backend"] == "fused-numba"
-        )
-        auto.append(
-            {
-                "tolerance_px": tol,
-                "model": choice.model,
-                "reason": choice.reason,
-                "measured_corner_max_px": pick["corner_max_px"],
-                "measured_ri_max_pct": pick["ri_max_pct"],
-                "speedup_vs_geometric": geo["render_s"] / pick["render_s"],
-            }
-        )
-    return rows, {"lens": name, "reference_render_s": ref_s, "auto": auto}
+        predicted = next(q.error_px for q in choice.predictions if q.model == choice.model)
+        for spp in (16, 64):
+            pick = _row(rows, name, choice.model, spp)
+            geo = _row(rows, name, "geometric", spp)
+            out.append(
+                {
+                    "lens": name,
+                    "tolerance_px": tol,
+                    "spp": spp,
+                    "model": choice.model,
+                    "reason": choice.reason,
+                    "predicted_px": predicted,
+                    "measured_corner_max_px": pick["corner_max_px"],
+                    "views_compared": f"{pick['views_compared']}/{pick['views']}",
+                    "measured_ri_max_pct": pick["ri_max_pct"],
+                    "speedup_vs_geometric": geo["render_s"] / pick["render_s"],
+                }
+            )
+    return out
+
+
+def _row(rows: list[dict], lens: str, model: str, spp: int) -> dict:
+    return next(
+        r
+        for r in rows
+        if r["lens"] == lens
+        and r["model"] == model
+        and r["spp"] == spp
+        and r["backend"] == "fused-numba"
+    )
 
 
 def validate_ladder(name: str, size: tuple[int, int], pixel_um: float) -> list[dict]:
@@ -218,10 +244,14 @@ def validate_ladder(name: str, size: tuple[int, int], pixel_um: float) -> list[d
         r = validate(name, model=rung, size=size, pixel_um=pixel_um, poses=10, spp=16)
         sec = time.perf_counter() - t0
         v = {c.name: c.value for c in r.comparisons}
+        fx = r.settings["calibration"]["fx"]
         out.append(
             {
                 "lens": name,
                 "model": rung,
+                "target": r.settings["target"],
+                "fx_px": fx,
+                "f_eq_px": r.settings["f_eq_mm"] / r.settings["pixel_pitch_mm"],
                 "validate_s": sec,
                 "fx_error_pct": v["focal_length_fx"],
                 "mapping_max_px": v["distortion_mapping_max"],
@@ -241,35 +271,48 @@ def validate_ladder(name: str, size: tuple[int, int], pixel_um: float) -> list[d
 def _markdown(rows, autos, vals, machine) -> str:
     lines = [f"Machine: {machine}", ""]
     lines.append(
-        "| lens | model | spp | backend | dtype | render s | corners max px | corners RMS px | RI max % |"
+        "| lens | model | spp | backend | dtype | render s | views compared | corners max px "
+        "| corners RMS px | RI max % |"
     )
-    lines.append("|---|---|---|---|---|---|---|---|---|")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         lines.append(
             f"| {r['lens']} | {r['model']} | {r['spp']} | {r['backend']} | {r['dtype']} | "
-            f"{r['render_s']:.3f} | {r['corner_max_px']:.3f} | {r['corner_rms_px']:.3f} | {r['ri_max_pct']:.3f} |"
+            f"{r['render_s']:.3f} | {r['views_compared']}/{r['views']} | {r['corner_max_px']:.3f} | "
+            f"{r['corner_rms_px']:.3f} | {r['ri_max_pct']:.3f} |"
         )
     lines += [
         "",
-        "| lens | tolerance px | auto chose | measured corners max px | RI max % | speed-up vs geometric |",
-        "|---|---|---|---|---|---|",
+        "| lens | tolerance px | auto chose | predicted px | spp | measured corners max px "
+        "| views | RI max % | speed-up vs geometric |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    for a in autos:
-        for q in a["auto"]:
-            lines.append(
-                f"| {a['lens']} | {q['tolerance_px']:g} | {q['model']} | {q['measured_corner_max_px']:.3f} | "
-                f"{q['measured_ri_max_pct']:.3f} | {q['speedup_vs_geometric']:.1f}x |"
-            )
+    for q in autos:
+        lines.append(
+            f"| {q['lens']} | {q['tolerance_px']:g} | {q['model']} | {q['predicted_px']:.3f} | "
+            f"{q['spp']} | {q['measured_corner_max_px']:.3f} | {q['views_compared']} | "
+            f"{q['measured_ri_max_pct']:.3f} | {q['speedup_vs_geometric']:.1f}x |"
+        )
     if vals:
         lines += [
             "",
-            "| lens | model | validate s | fx error % | mapping max px | projection RMS px | passed |",
-            "|---|---|---|---|---|---|---|",
+            "| lens | model | target | validate s | fx error % | fx vs geometric rung % "
+            "| mapping max px | projection RMS px | passed |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for v in vals:
+            geo = next(
+                (g for g in vals if g["lens"] == v["lens"] and g["model"] == "geometric"), None
+            )
+            rel = (
+                100 * (v["fx_px"] - geo["fx_px"]) / v["f_eq_px"]
+                if geo is not None and "fx_px" in v
+                else math.nan
+            )
             lines.append(
-                f"| {v['lens']} | {v['model']} | {v['validate_s']:.1f} | {v['fx_error_pct']:.3f} | "
-                f"{v['mapping_max_px']:.3f} | {v['projection_rms_px']:.3f} | {v['passed']} |"
+                f"| {v['lens']} | {v['model']} | {v.get('target', '')} | {v['validate_s']:.1f} | "
+                f"{v['fx_error_pct']:.3f} | {rel:+.3f} | {v['mapping_max_px']:.3f} | "
+                f"{v['projection_rms_px']:.3f} | {v['passed']} |"
             )
     return "\n".join(lines) + "\n"
 
@@ -283,14 +326,23 @@ def _pareto_plot(rows, path: Path) -> None:
     lenses = sorted({r["lens"] for r in rows})
     fig, axes = plt.subplots(1, len(lenses), figsize=(4.2 * len(lenses), 4), squeeze=False)
     for ax, lens in zip(axes[0], lenses, strict=True):
-        sel = [r for r in rows if r["lens"] == lens and r["backend"] == "fused-numba"]
-        for rung in LADDER:
+        # a rung that loses boards (a pinhole sends a fisheye's wide boards out of
+        # the frame) has no comparable corner error: left out of the plot
+        sel = [
+            r
+            for r in rows
+            if r["lens"] == lens
+            and r["backend"] == "fused-numba"
+            and r["views_compared"] == r["views"]
+        ]
+        for k, rung in enumerate(LADDER):
             pts = [
                 (r["render_s"], max(r["corner_max_px"], 1e-3)) for r in sel if r["model"] == rung
             ]
             if pts:
                 x, y = zip(*pts, strict=True)
-                ax.plot(x, y, "o-", ms=4, label=rung)
+                # one colour per rung in every panel (rungs that lost boards are absent)
+                ax.plot(x, y, "o-", ms=4, color=f"C{k}", label=rung)
         # the Pareto front: no other point both faster and more accurate
         cand = sorted(
             (r["render_s"], r["corner_max_px"]) for r in sel if math.isfinite(r["corner_max_px"])
@@ -309,7 +361,8 @@ def _pareto_plot(rows, path: Path) -> None:
         ax.set_xlabel("render time of the views, s")
         ax.set_ylabel("corner error against reference, max px")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].legend(fontsize=7)
+    for ax in axes[0]:
+        ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -325,6 +378,18 @@ def main() -> None:
     ap.add_argument("--pixel-um", type=float, default=40.0)
     ap.add_argument("--poses", type=int, default=4)
     ap.add_argument("--validate", action="store_true")
+    ap.add_argument(
+        "--validate-only",
+        action="store_true",
+        help="keep the renders of an existing ladder.json; redo the auto choices and the validate runs",
+    )
+    ap.add_argument(
+        "--models",
+        nargs="+",
+        choices=LADDER,
+        default=None,
+        help="re-measure only these rungs and replace their rows in an existing ladder.json",
+    )
     ap.add_argument("--out", default="benchmarks/results")
     args = ap.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
@@ -332,14 +397,30 @@ def main() -> None:
     machine = (
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, {platform.system()}"
     )
-    rows, autos, vals = [], [], []
-    for name in args.lenses:
-        r, a = ladder(name, sensor, args.poses)
-        rows += r
-        autos.append(a)
-        if args.validate:
-            vals += validate_ladder(name, (w, h), args.pixel_um)
     out = Path(args.out)
+    rows, refs, autos, vals = [], [], [], []
+    if args.validate_only or args.models:
+        doc = json.loads((out / "ladder.json").read_text(encoding="utf-8"))
+        rows, refs, vals = doc["rows"], doc.get("reference", []), doc.get("validate", [])
+        for name in args.lenses:
+            if args.models:
+                new, _ = ladder(name, sensor, args.poses, tuple(args.models))
+                rows = [
+                    r for r in rows if not (r["lens"] == name and r["model"] in args.models)
+                ] + new
+            autos += auto_choices(name, sensor, args.poses, rows)
+        if args.validate_only:
+            vals = []
+            for name in args.lenses:
+                vals += validate_ladder(name, (w, h), args.pixel_um)
+    else:
+        for name in args.lenses:
+            r, ref = ladder(name, sensor, args.poses)
+            rows += r
+            refs.append(ref)
+            autos += auto_choices(name, sensor, args.poses, rows)
+            if args.validate:
+                vals += validate_ladder(name, (w, h), args.pixel_um)
     out.mkdir(parents=True, exist_ok=True)
     doc = {
         "machine": machine,
@@ -347,6 +428,7 @@ def main() -> None:
         "pixel_um": args.pixel_um,
         "reference_spp": REFERENCE_SPP,
         "rows": rows,
+        "reference": refs,
         "auto": autos,
         "validate": vals,
     }

@@ -30,3 +30,22 @@ def shared_lenses() -> Path:
     if not SHARED_LENSES.is_dir():
         pytest.fail(f"../shared/reference-lenses not found at {SHARED_LENSES}")
     return SHARED_LENSES
+
+
+def tiny_render_args(out_dir: Path, lens: str = "dgauss.50mm") -> list[str]:
+    """``camval render`` arguments for one small checkerboard view (fast CLI tests)."""
+    return [
+        "render",
+        lens,
+        "--target",
+        "checkerboard_9x6_20mm",
+        "--poses",
+        "1",
+        "--size",
+        "64x48",
+        "--pixel-um",
+        "400",
+        "-o",
+        str(out_dir),
+        "--quiet",
+    ]

@@ -7,7 +7,29 @@ import math
 
 from camval.models import LADDER
 
-__all__ = ["parse_size", "register"]
+__all__ = ["add_model_arguments", "parse_size", "register"]
+
+
+def add_model_arguments(p: argparse.ArgumentParser) -> None:
+    """Add ``--model`` (a rung or auto) with ``--tolerance-px`` and ``--tolerance-ri``."""
+    p.add_argument(
+        "--model",
+        choices=[*LADDER, "auto"],
+        default="geometric",
+        help="lens model (the fidelity ladder, cheapest first), or auto with --tolerance-px",
+    )
+    p.add_argument(
+        "--tolerance-px",
+        type=float,
+        default=None,
+        help="with --model auto: the largest predicted position or blur error, px",
+    )
+    p.add_argument(
+        "--tolerance-ri",
+        type=float,
+        default=0.02,
+        help="with --model auto: the largest predicted relative-illumination error (default 0.02)",
+    )
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -29,24 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g = p.add_mutually_exclusive_group()
     g.add_argument("--poses", type=int, default=12, help="number of generated board poses (seeded)")
     g.add_argument("--poses-file", default=None, help="explicit poses (.toml with [[view]] tables)")
-    p.add_argument(
-        "--model",
-        choices=[*LADDER, "auto"],
-        default="geometric",
-        help="lens model (the fidelity ladder, cheapest first), or auto with --tolerance-px",
-    )
-    p.add_argument(
-        "--tolerance-px",
-        type=float,
-        default=None,
-        help="with --model auto: the largest predicted position or blur error, px",
-    )
-    p.add_argument(
-        "--tolerance-ri",
-        type=float,
-        default=0.02,
-        help="with --model auto: the largest predicted relative-illumination error (default 0.02)",
-    )
+    add_model_arguments(p)
     p.add_argument(
         "--spp", type=int, default=16, help="samples per pixel (pixel area and aperture)"
     )

@@ -6,8 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from camval.cli.render import parse_size
-from camval.models import LADDER
+from camval.cli.render import add_model_arguments, parse_size
 
 __all__ = ["register"]
 
@@ -43,24 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="checkerboard target, or auto: the 20 mm board, or the 60 mm one where boards must stand far off (default)",
     )
     p.add_argument("--poses", type=int, default=15)
-    p.add_argument(
-        "--model",
-        choices=[*LADDER, "auto"],
-        default="geometric",
-        help="lens model (the fidelity ladder, cheapest first), or auto with --tolerance-px",
-    )
-    p.add_argument(
-        "--tolerance-px",
-        type=float,
-        default=None,
-        help="with --model auto: the largest predicted position or blur error, px",
-    )
-    p.add_argument(
-        "--tolerance-ri",
-        type=float,
-        default=0.02,
-        help="with --model auto: the largest predicted relative-illumination error (default 0.02)",
-    )
+    add_model_arguments(p)
     p.add_argument(
         "--camera-model", choices=["auto", "pinhole5", "rational8", "fisheye"], default="auto"
     )
@@ -138,6 +120,9 @@ def _expand_lenses(items: list[str]) -> list[str]:
 def _summary(results: list, out_dir: Path) -> int:
     for r in results:
         print(f"{r.lens}: {'PASSED' if r.passed else 'FAILED'}")
+        choice = r.settings.get("model_choice")
+        if choice:
+            print(f"  lens model: {choice['model']} (auto: {choice['reason']})")
         for key in ("camera_model", "target"):
             if key in r.settings:
                 reason = r.settings.get(f"{key}_reason", "")

@@ -198,6 +198,12 @@ class PinholeDofModel(PinholeModel):
     focus_distance_mm: float = math.inf
     pupil_diameter_mm: float = 0.0
 
+    def pinhole(self) -> PinholeModel:
+        """Return the plain pinhole model whose image this model blurs."""
+        return PinholeModel(
+            self.name, self.image_plane_z_mm, self.centre_z_mm, self.f_eq_mm, self.working_f_number
+        )
+
     def coc_diameter_mm(self, distance_mm: np.ndarray) -> np.ndarray:
         """Circle of confusion on the film (mm) of scene points at axial distances (mm)."""
         d = np.maximum(np.asarray(distance_mm, dtype=float), 1e-9)
@@ -211,12 +217,9 @@ class PinholeDofModel(PinholeModel):
 def pinhole_dof_model(par: ParaxialData) -> PinholeDofModel:
     """Pinhole model with post-process depth of field at the focus and f-number of ``par``."""
     focus = math.inf if math.isinf(par.focus_mm) else par.entrance_pupil_z_mm - par.object_z_mm
+    base = pinhole_model(par)
     return PinholeDofModel(
-        name="pinhole_dof",
-        image_plane_z_mm=par.image_plane_z_mm,
-        centre_z_mm=par.entrance_pupil_z_mm,
-        f_eq_mm=par.f_eq_mm,
-        working_f_number=par.working_f_number,
+        **{**base.__dict__, "name": "pinhole_dof"},
         focus_distance_mm=focus,
         pupil_diameter_mm=par.entrance_pupil.diameter_mm,
     )

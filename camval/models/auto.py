@@ -190,7 +190,7 @@ def choose_model(
     chosen = next(
         q for q in predictions if q.error_px <= tolerance_px and q.ri_error <= tolerance_ri
     )
-    cheaper = [q for q in predictions[: predictions.index(chosen)]]
+    cheaper = predictions[: predictions.index(chosen)]
     why = (
         f"{chosen.model}: predicted {chosen.error_px:.3g} px (position {chosen.position_px:.3g}, "
         f"blur {chosen.blur_px:.3g}) and RI {chosen.ri_error:.3g} within {tolerance_px:g} px and {tolerance_ri:g}"

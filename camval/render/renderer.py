@@ -134,47 +134,27 @@ def film_irradiance(
     from camval.models.approximate import PinholeDofModel
     from camval.models.spectral import SpectralModel
 
+    # the composite rungs render through the plain ones with the same options
+    same = {
+        "tile_samples": tile_samples,
+        "progress": progress,
+        "fused": fused,
+        "device": device,
+        "dtype": dtype,
+    }
     if isinstance(model, SpectralModel):
         # each wavelength node with its share of the samples, summed with its weight
         share = max(1, math.ceil(spp / len(model.members)))
         return sum(
             w
-            * film_irradiance(
-                m,
-                par,
-                target,
-                pose,
-                sensor,
-                spp=share,
-                seed=seed * 7919 + k,
-                tile_samples=tile_samples,
-                progress=progress,
-                fused=fused,
-                device=device,
-                dtype=dtype,
-            )
+            * film_irradiance(m, par, target, pose, sensor, spp=share, seed=seed * 7919 + k, **same)
             for k, (m, w) in enumerate(zip(model.members, model.weights, strict=True))
         )
     if isinstance(model, PinholeDofModel):
-        from dataclasses import fields
-
-        from camval.models.approximate import PinholeModel
         from camval.render.postdof import blur_by_depth, pixel_depth_mm
 
-        pinhole = PinholeModel(**{f.name: getattr(model, f.name) for f in fields(PinholeModel)})
         sharp = film_irradiance(
-            pinhole,
-            par,
-            target,
-            pose,
-            sensor,
-            spp=spp,
-            seed=seed,
-            tile_samples=tile_samples,
-            progress=progress,
-            fused=fused,
-            device=device,
-            dtype=dtype,
+            model.pinhole(), par, target, pose, sensor, spp=spp, seed=seed, **same
         )
         return blur_by_depth(sharp, model, pixel_depth_mm(model, pose, sensor), sensor)
     if fused is None:

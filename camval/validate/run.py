@@ -298,6 +298,7 @@ def validate(
     tol = load_tolerances(tolerances, p.name)
     budget = 0.8 * tol["non_centrality_px"]
     candidates = AUTO_TARGETS if target == "auto" else (target,)
+    tried = []
     for name in candidates:
         board = load_target(name)
         if not isinstance(board, Checkerboard):
@@ -309,8 +310,14 @@ def validate(
         )
         square_px = par.f_eq_mm / sensor.pixel_pitch_mm * board.square_size_mm
         square_px /= nc.reference_distance_mm
+        tried.append((square_px, board, par, pose_set, nc))
         if square_px >= MIN_SQUARE_PX:
             break
+    else:
+        # no board reaches the wanted square size: the one with the largest squares
+        # (the first, the smaller and nearer board, where they tie to 1 %)
+        best = max(t[0] for t in tried)
+        square_px, board, par, pose_set, nc = next(t for t in tried if t[0] >= 0.99 * best)
     target_reason = (
         "as asked"
         if target != "auto"

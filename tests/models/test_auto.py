@@ -12,6 +12,7 @@ from camval.optics import load_lens, paraxial_analysis
 from camval.render.views import board_poses, default_distance_mm, focus_for_distance, render_views
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
+from tests.conftest import tiny_render_args
 
 SENSOR = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0)
 BOARD = load_target("checkerboard_9x6_20mm")
@@ -84,21 +85,7 @@ def test_looser_tolerance_never_picks_a_dearer_rung():
 
 
 def test_auto_needs_a_tolerance(tmp_path, capsys):
-    args = [
-        "render",
-        "dgauss.50mm",
-        "--target",
-        "checkerboard_9x6_20mm",
-        "--poses",
-        "1",
-        "--size",
-        "64x48",
-        "--pixel-um",
-        "400",
-        "-o",
-        str(tmp_path / "r"),
-        "--quiet",
-    ]
+    args = tiny_render_args(tmp_path / "r")
     assert main([*args, "--model", "auto"]) == 2
     assert "--tolerance-px" in capsys.readouterr().err
     assert main([*args, "--model", "auto", "--tolerance-px", "5"]) == 0

@@ -96,6 +96,7 @@ def test_blur_by_depth_spreads_a_point_into_its_disk():
     depth = 700.0
     radius_px = 0.5 * float(dof.coc_diameter_mm(np.array([depth]))[0]) / sensor.pixel_pitch_mm
     assert 3 < radius_px < 30
+    assert (2 * radius_px) % 1 != 0  # between two levels
     out = blur_by_depth(img, dof, np.full(img.shape, depth), sensor)
     assert out.sum() == pytest.approx(1.0, rel=1e-9)  # energy kept
     yy, xx = np.mgrid[0:81, 0:81]
@@ -113,6 +114,24 @@ def test_blur_by_depth_spreads_a_point_into_its_disk():
         1.0,
     )
     assert _disk(0.2).shape == (3, 3)
+
+
+@pytest.mark.parametrize("radius_px", [1.13, 2.37, 4.61])
+def test_blended_blur_levels_match_the_exact_disk(radius_px):
+    # an edge blurred at a radius between two levels: the blend of the two levels
+    # against the disk of that radius itself
+    import cv2
+
+    from camval.render.postdof import LEVEL_STEP_PX
+
+    img = np.zeros((101, 101))
+    img[:, 50:] = 1.0
+    exact = cv2.filter2D(img, -1, _disk(radius_px), borderType=cv2.BORDER_REFLECT)
+    lo = math.floor(radius_px / LEVEL_STEP_PX) * LEVEL_STEP_PX
+    f = (radius_px - lo) / LEVEL_STEP_PX
+    a = cv2.filter2D(img, -1, _disk(lo), borderType=cv2.BORDER_REFLECT) if lo > 0 else img
+    b = cv2.filter2D(img, -1, _disk(lo + LEVEL_STEP_PX), borderType=cv2.BORDER_REFLECT)
+    assert np.max(np.abs((1 - f) * a + f * b - exact)) < 2.5e-3
 
 
 def test_spectral_nodes_share_the_image_plane_and_one_node_is_the_geometric_model():

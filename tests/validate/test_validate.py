@@ -146,3 +146,22 @@ def test_fisheye_passes_with_auto():
     assert value["non_centrality"] <= 0.8
     # boards reach the image circle: the mapping is compared out to 74°
     assert max(r.data["distortion"]["field_deg"]) > 70.0
+
+
+def test_validate_with_the_auto_model_records_its_choice(tmp_path, capsys):
+    r = validate(
+        "wide.22mm",
+        model="auto",
+        tolerance_px=3.0,
+        size=(640, 480),
+        pixel_um=40.0,
+        poses=8,
+        spp=8,
+    )
+    choice = r.settings["model_choice"]
+    assert r.settings["model"] == choice["model"] != "geometric"
+    assert [q["model"] for q in choice["predictions"]][-1] == "spectral"
+    assert choice["reason"].startswith(choice["model"])
+    args = ["validate", "wide.22mm", "--size", "64x48", "--pixel-um", "400", "-o", str(tmp_path)]
+    assert main([*args, "--model", "auto"]) == 2
+    assert "--tolerance-px" in capsys.readouterr().err
