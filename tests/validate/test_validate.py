@@ -165,3 +165,22 @@ def test_validate_with_the_auto_model_records_its_choice(tmp_path, capsys):
     args = ["validate", "wide.22mm", "--size", "64x48", "--pixel-um", "400", "-o", str(tmp_path)]
     assert main([*args, "--model", "auto"]) == 2
     assert "--tolerance-px" in capsys.readouterr().err
+
+
+def test_top_level_python_api(tmp_path):
+    import camval
+    from camval.validate.run import LensValidation
+
+    # camval.validate(...) is the validate function; its submodules stay importable
+    assert callable(camval.validate) and camval.validate.run.validate is validate
+    with pytest.raises(camval.CamvalError, match="no such file"):
+        camval.validate("no-such-lens")
+    claimed = tmp_path / "claimed.yaml"
+    fs = cv2.FileStorage(str(claimed), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 1280)
+    fs.write("image_height", 960)
+    fs.write("camera_matrix", np.array([[2600.0, 0, 639.5], [0, 2600.0, 479.5], [0, 0, 1]]))
+    fs.write("distortion_coefficients", np.zeros(5))
+    fs.release()
+    r = camval.check_model("dgauss.50mm", claimed, pixel_um=20.0)
+    assert isinstance(r, LensValidation) and not r.passed
