@@ -119,8 +119,15 @@ def board_poses(
     its real chief-ray mapping (facing the pupil, out to its image circle); others by
     a pinhole projection.
     """
-    truth = lens_truth(lens, par, sensor)
-    wide, _ = needs_angle_model(truth, sensor)
+    from camval.trace.analysis import FieldError
+
+    try:
+        truth = lens_truth(lens, par, sensor)
+        wide, _ = needs_angle_model(truth, sensor)
+    except FieldError:
+        # no chief-ray mapping to place boards by (a lens that barely images the
+        # sensor at this setting): the pinhole placement
+        wide = False
     mapping = None
     if wide:
         pitch = sensor.pixel_pitch_mm
