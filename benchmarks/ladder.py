@@ -11,7 +11,8 @@ and a flat field. The reference is the geometric model at 256 samples per pixel.
 For each rung of the ladder, each sample count and each backend:
 
 * ``render_s``: film irradiance of the board views (model built beforehand;
-  ``setup_s`` is the build: bounds and mapping tables);
+  ``setup_s`` is the build: bounds and mapping tables); on the fused path the best
+  of three runs;
 * ``corner_max_px`` / ``corner_rms_px``: detected corners (``cornerSubPix``)
   against those in the reference images;
 * ``ri_max_pct``: the flat field's measured radial profile against the reference's,
@@ -71,14 +72,17 @@ def _scene(name: str, sensor: SensorModel, count: int):
     return p, par, board, poses
 
 
-def _render(model, par, target, poses, sensor, spp, **kw):
-    """Return irradiance images and the seconds they took."""
-    t0 = time.perf_counter()
-    images = [
-        film_irradiance(model, par, target, pose, sensor, spp=spp, seed=100 + k, **kw)
-        for k, pose in enumerate(poses)
-    ]
-    return images, time.perf_counter() - t0
+def _render(model, par, target, poses, sensor, spp, repeats=1, **kw):
+    """Return irradiance images and the seconds they took (the best of ``repeats``)."""
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        images = [
+            film_irradiance(model, par, target, pose, sensor, spp=spp, seed=100 + k, **kw)
+            for k, pose in enumerate(poses)
+        ]
+        best = min(best, time.perf_counter() - t0)
+    return images, best
 
 
 def _corners(images, board, sensor) -> list[np.ndarray | None]:
@@ -162,7 +166,10 @@ def ladder(
         )
         for spp in SAMPLE_COUNTS:
             for b in _backends(spp):
-                images, sec = _render(m, par, board, poses, sensor, spp, **b["kw"])
+                # the fused path's sub-second renders vary by up to 2x from run to run
+                # on this shared machine: the best of three
+                repeats = 3 if b["backend"] == "fused-numba" else 1
+                images, sec = _render(m, par, board, poses, sensor, spp, repeats, **b["kw"])
                 got = _corners(images, board, sensor)
                 cmax, crms, n = _corner_error(got, ref_corners)
                 fl = film_irradiance(m, par, flat, None, sensor, spp=spp, seed=7, **b["kw"])
@@ -402,6 +409,8 @@ def main() -> None:
     if args.validate_only or args.models:
         doc = json.loads((out / "ladder.json").read_text(encoding="utf-8"))
         rows, refs, vals = doc["rows"], doc.get("reference", []), doc.get("validate", [])
+        # the auto choices of the lenses not re-run stay as they were
+        autos = [a for a in doc.get("auto", []) if a["lens"] not in args.lenses]
         for name in args.lenses:
             if args.models:
                 new, _ = ladder(name, sensor, args.poses, tuple(args.models))
@@ -410,7 +419,7 @@ def main() -> None:
                 ] + new
             autos += auto_choices(name, sensor, args.poses, rows)
         if args.validate_only:
-            vals = []
+            vals = [v for v in vals if v["lens"] not in args.lenses]
             for name in args.lenses:
                 vals += validate_ladder(name, (w, h), args.pixel_um)
     else:
