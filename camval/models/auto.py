@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from camval.errors import CamvalError
+from camval.models.geometric import GeometricModel
 from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
 from camval.sensor.spec import SensorModel
@@ -183,7 +184,7 @@ def choose_model(
         predictions.append(RungPrediction(rung, pos, blur, ri_err))
     predictions.append(
         RungPrediction(
-            "geometric", _lateral_colour_px(p, par, lens_pts, radius_mm, pitch), 0.0, 0.0
+            "geometric", _lateral_colour_px(p, par, geometric, lens_pts, radius_mm, pitch), 0.0, 0.0
         )
     )
     predictions.append(RungPrediction("spectral", 0.0, 0.0, 0.0))
@@ -229,13 +230,18 @@ def _scene_points(
 
 
 def _lateral_colour_px(
-    p: Prescription, par: ParaxialData, lens_pts: np.ndarray, radius_mm: float, pitch: float
+    p: Prescription,
+    par: ParaxialData,
+    geometric: GeometricModel,
+    lens_pts: np.ndarray,
+    radius_mm: float,
+    pitch: float,
 ) -> float:
     """Largest shift between the reference-wavelength centroid and the spectral mean, px."""
     from camval.models.spectral import spectral_model
     from camval.render.truth import image_points
 
-    sm = spectral_model(p, par, max_film_radius_mm=radius_mm)
+    sm = spectral_model(p, par, max_film_radius_mm=radius_mm, reference=geometric)
     _, ref, ok = image_points(sm.reference, lens_pts, pupil_grid=15)
     mean = np.zeros_like(ref)
     for m, w in zip(sm.members, sm.weights, strict=True):

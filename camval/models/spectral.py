@@ -77,8 +77,13 @@ def spectral_model(
     max_film_radius_mm: float,
     wavelengths_nm: tuple[float, ...] = DEFAULT_WAVELENGTHS_NM,
     fresnel: bool = False,
+    reference: GeometricModel | None = None,
 ) -> SpectralModel:
-    """Build geometric models at each node, focused (image plane) as ``par``."""
+    """Build geometric models at each node, focused (image plane) as ``par``.
+
+    ``reference``: the geometric model at ``par`` when the caller has built it
+    already (its bounds table is not traced again).
+    """
     lam = np.asarray(wavelengths_nm, dtype=float)
     if lam.ndim != 1 or lam.size < 1 or not np.all(lam > 0):
         raise ValueError(f"wavelengths must be positive nm, got {wavelengths_nm!r}")
@@ -103,7 +108,8 @@ def spectral_model(
         members.append(
             geometric_model(p, par_k, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
         )
-    reference = geometric_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
+    if reference is None:
+        reference = geometric_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
     return SpectralModel(
         "spectral",
         par.image_plane_z_mm,

@@ -98,6 +98,7 @@ def lens_truth(
     samples: int = 121,
     *,
     object_distance_mm: float | None = None,
+    reachable_rad: float | None = None,
 ) -> LensTruth:
     """Trace the chief-ray mapping out to the sensor's corner (or the lens's limit).
 
@@ -112,11 +113,14 @@ def lens_truth(
     object_distance_mm : float, optional
         Scene points at this distance from the paraxial entrance pupil (mm); default:
         on the focused object plane (at infinity for an infinity focus).
+    reachable_rad : float, optional
+        The lens's widest chief-ray field at this setting, if already known
+        (:func:`camval.trace.analysis.reachable_field_rad`); traced otherwise.
     """
     g = lens_geometry(p, par)
     pitch = sensor.pixel_pitch_mm
     corner_mm = sensor.half_diagonal_mm
-    limit = reachable_field_rad(par, g)
+    limit = reachable_field_rad(par, g) if reachable_rad is None else reachable_rad
     # the field at the sensor corner, from the paraxial estimate refined by the trace
     theta_corner = min(
         limit, math.atan(corner_mm / par.f_eq_mm) * 1.5 if par.f_eq_mm > 0 else limit
@@ -223,8 +227,10 @@ def non_centrality(
     ref = float(np.median(dist))
     near, far = float(dist.min()), float(dist.max())
     inv = np.linspace(1 / near, 1 / far, max(2, distances)) if far > near else np.array([1 / ref])
-    maps = [lens_truth(p, par, sensor, object_distance_mm=1 / i) for i in inv]
-    ref_map = lens_truth(p, par, sensor, object_distance_mm=ref)
+    # the reachable field depends on the setting only: traced once for all distances
+    limit = reachable_field_rad(par, lens_geometry(p, par))
+    maps = [lens_truth(p, par, sensor, object_distance_mm=1 / i, reachable_rad=limit) for i in inv]
+    ref_map = lens_truth(p, par, sensor, object_distance_mm=ref, reachable_rad=limit)
     top = min(float(m.field_rad[-1]) for m in [*maps, ref_map])
     keep = field <= top
     # image height of every point at every traced distance, then linear in 1/D
