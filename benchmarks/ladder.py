@@ -3,7 +3,8 @@
 Usage::
 
     python benchmarks/ladder.py [--lenses dgauss.50mm wide.22mm telephoto.250mm fisheye.10mm]
-        [--size 640x480] [--pixel-um 40] [--poses 4] [--validate] [--out benchmarks/results]
+        [--size 640x480] [--pixel-um 40] [--poses 4] [--validate | --validate-only | --auto-only]
+        [--models RUNG ...] [--out benchmarks/results]
 
 For each lens: a calibration-like scene (board views at the default distance, f/8,
 focus on the boards; the 60 mm board for a lens that needs an angle-based model)
@@ -21,9 +22,14 @@ For each rung of the ladder, each sample count and each backend:
 ``--validate`` (or ``--validate-only``, which keeps the renders of an existing
 ``ladder.json``) also runs the full validate pipeline with each rung (10 views, 16
 spp, the same sensor) and records the calibrated fx error and the distortion
-mapping difference against the prescription, and the time. Then ``--model auto``
-is asked for 0.5, 1 and 2 px: the rung chosen, its measured error and its speed-up
-over the geometric rung at the same samples.
+mapping difference against the prescription, and the time.
+
+Then ``--model auto`` is asked for 0.5, 1 and 2 px at 16 and 64 samples per pixel:
+the rung and samples it chose (its sampling noise piloted), its render checked
+against the spectral trace at 256 samples (the chooser's truth is the
+polychromatic image) and the monochrome one, the chooser's own time, and the
+speed-up over the geometric rung. ``--auto-only`` redoes just that part and keeps
+the rest of an existing ``ladder.json``.
 
 ``--models RUNG...`` re-measures only those rungs (and the auto choices) and
 replaces their rows in an existing ``ladder.json``.
@@ -47,6 +53,7 @@ import numpy as np
 
 from camval.calibrate.vignetting import fit_vignetting
 from camval.detect.checkerboard import detect_checkerboard
+from camval.errors import CamvalError
 from camval.models import LADDER, make_model
 from camval.models.auto import choose_model
 from camval.optics import load_lens, paraxial_analysis
@@ -199,34 +206,84 @@ def ladder(
 
 
 def auto_choices(name: str, sensor: SensorModel, count: int, rows: list[dict]) -> list[dict]:
-    """Ask ``--model auto`` for 0.5, 1 and 2 px on the scene; look its rung up in ``rows``.
+    """Ask ``--model auto`` for 0.5, 1 and 2 px at 16 and 64 samples; render and check its choice.
 
-    The measured error of a rendered rung includes its sampling noise and the corner
-    finder's; at 16 spp the geometric rung itself errs by 0.3 to 1.6 px against the
-    256-sample reference, so the choice is judged at 64 spp and shown at 16 too.
+    The chooser's truth is the polychromatic image, so each choice (rung and the
+    samples per pixel it settled on) is rendered and its detected corners compared
+    with those of the spectral trace at 256 samples (and, for reference, of the
+    monochrome geometric trace at 256). The speed-up is the geometric rung's
+    render at the requested samples over the choice's render (a lower bound where
+    the chooser raised the samples: the geometric rung would need at least as
+    many), and the same with the chooser's own time added.
     """
     p, par, board, poses = _scene(name, sensor, count)
+    radius = sensor.half_diagonal_mm * 1.001
     pts = np.concatenate([q.to_cam(board.corners_mm) for q in poses])
+    refs = {}
+    for rung in ("spectral", "geometric"):
+        print(f"{name}: {rung} reference ({REFERENCE_SPP} spp) ...", file=sys.stderr, flush=True)
+        m = make_model(rung, p, focus_mm=par.focus_mm, f_number=8.0, max_film_radius_mm=radius)
+        refs[rung] = _corners(
+            _render(m, par, board, poses, sensor, REFERENCE_SPP)[0], board, sensor
+        )
+    renders: dict[tuple[str, int], tuple[list, float]] = {}
     out = []
-    for tol in (0.5, 1.0, 2.0):
-        choice = choose_model(p, par, sensor, pts, tolerance_px=tol)
-        predicted = next(q.error_px for q in choice.predictions if q.model == choice.model)
-        for spp in (16, 64):
-            pick = _row(rows, name, choice.model, spp)
-            geo = _row(rows, name, "geometric", spp)
-            out.append(
-                {
-                    "lens": name,
-                    "tolerance_px": tol,
-                    "spp": spp,
-                    "model": choice.model,
-                    "reason": choice.reason,
-                    "predicted_px": predicted,
-                    "measured_corner_max_px": pick["corner_max_px"],
-                    "views_compared": f"{pick['views_compared']}/{pick['views']}",
-                    "measured_ri_max_pct": pick["ri_max_pct"],
-                    "speedup_vs_geometric": geo["render_s"] / pick["render_s"],
-                }
+    for spp in (16, 64):
+        for tol in (0.5, 1.0, 2.0):
+            t0 = time.perf_counter()
+            try:
+                choice = choose_model(
+                    p, par, sensor, pts, tolerance_px=tol, target=board, poses=poses, spp=spp
+                )
+            except CamvalError as e:
+                print(f"  auto {tol:g} px at {spp} spp: {e}", file=sys.stderr, flush=True)
+                out.append({"lens": name, "tolerance_px": tol, "spp": spp, "error": str(e)})
+                continue
+            choose_s = time.perf_counter() - t0
+            key = (choice.model, choice.spp)
+            if key not in renders:
+                m = make_model(
+                    choice.model, p, focus_mm=par.focus_mm, f_number=8.0, max_film_radius_mm=radius
+                )
+                # warm the compiled kernels before timing
+                film_irradiance(
+                    m, par, board, poses[0], SensorModel(width_px=16, height_px=12), spp=1, seed=0
+                )
+                images, sec = _render(m, par, board, poses, sensor, choice.spp, repeats=1)
+                if sec < 5.0:
+                    # sub-second renders vary by up to 2x on this machine: best of three
+                    sec = min(sec, _render(m, par, board, poses, sensor, choice.spp, repeats=2)[1])
+                renders[key] = (_corners(images, board, sensor), sec)
+            got, sec = renders[key]
+            vs_spectral, _, n = _corner_error(got, refs["spectral"])
+            vs_geometric, _, _ = _corner_error(got, refs["geometric"])
+            picked = next(q for q in choice.predictions if q.model == choice.model)
+            geo = _row(rows, name, "geometric", spp)["render_s"]
+            row = {
+                "lens": name,
+                "tolerance_px": tol,
+                "spp": spp,
+                "model": choice.model,
+                "chosen_spp": choice.spp,
+                "reason": choice.reason,
+                "predicted_px": picked.error_px,
+                "predicted_noise_px": picked.noise_px,
+                "measured_corner_max_px": vs_spectral,
+                "measured_vs_geometric_max_px": vs_geometric,
+                "meets": bool(vs_spectral <= tol),
+                "views_compared": f"{n}/{len(poses)}",
+                "render_s": sec,
+                "choose_s": choose_s,
+                "speedup_vs_geometric": geo / sec,
+                "speedup_with_choice": geo / (sec + choose_s),
+            }
+            out.append(row)
+            print(
+                f"  auto {tol:g} px at {spp} spp: {choice.model} at {choice.spp} spp, predicted "
+                f"{picked.error_px:.3f}, measured {vs_spectral:.3f} px (vs geometric "
+                f"{vs_geometric:.3f}); render {sec:.2f} s, choice {choose_s:.1f} s",
+                file=sys.stderr,
+                flush=True,
             )
     return out
 
@@ -290,15 +347,24 @@ def _markdown(rows, autos, vals, machine) -> str:
         )
     lines += [
         "",
-        "| lens | tolerance px | auto chose | predicted px | spp | measured corners max px "
-        "| views | RI max % | speed-up vs geometric |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| lens | tolerance px | spp asked | auto chose | at spp | predicted px (noise) "
+        "| measured max px vs spectral ref | vs geometric ref | meets | render s | choice s "
+        "| speed-up vs geometric | with the choice's time |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for q in autos:
+        if "error" in q:
+            lines.append(
+                f"| {q['lens']} | {q['tolerance_px']:g} | {q['spp']} | none: {q['error']} "
+                "| | | | | | | | | |"
+            )
+            continue
         lines.append(
-            f"| {q['lens']} | {q['tolerance_px']:g} | {q['model']} | {q['predicted_px']:.3f} | "
-            f"{q['spp']} | {q['measured_corner_max_px']:.3f} | {q['views_compared']} | "
-            f"{q['measured_ri_max_pct']:.3f} | {q['speedup_vs_geometric']:.1f}x |"
+            f"| {q['lens']} | {q['tolerance_px']:g} | {q['spp']} | {q['model']} | "
+            f"{q['chosen_spp']} | {q['predicted_px']:.3f} ({q['predicted_noise_px']:.3f}) | "
+            f"{q['measured_corner_max_px']:.3f} | {q['measured_vs_geometric_max_px']:.3f} | "
+            f"{'yes' if q['meets'] else 'NO'} | {q['render_s']:.2f} | {q['choose_s']:.1f} | "
+            f"{q['speedup_vs_geometric']:.1f}x | {q['speedup_with_choice']:.1f}x |"
         )
     if vals:
         lines += [
@@ -391,6 +457,11 @@ def main() -> None:
         help="keep the renders of an existing ladder.json; redo the auto choices and the validate runs",
     )
     ap.add_argument(
+        "--auto-only",
+        action="store_true",
+        help="keep the rows and validate runs of an existing ladder.json; redo the auto choices",
+    )
+    ap.add_argument(
         "--models",
         nargs="+",
         choices=LADDER,
@@ -406,7 +477,7 @@ def main() -> None:
     )
     out = Path(args.out)
     rows, refs, autos, vals = [], [], [], []
-    if args.validate_only or args.models:
+    if args.validate_only or args.models or args.auto_only:
         doc = json.loads((out / "ladder.json").read_text(encoding="utf-8"))
         rows, refs, vals = doc["rows"], doc.get("reference", []), doc.get("validate", [])
         # the auto choices of the lenses not re-run stay as they were

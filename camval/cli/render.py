@@ -22,7 +22,8 @@ def add_model_arguments(p: argparse.ArgumentParser) -> None:
         "--tolerance-px",
         type=float,
         default=None,
-        help="with --model auto: the largest predicted position or blur error, px",
+        help="with --model auto: the largest predicted position or blur error, px, the "
+        "sampling noise at --spp included (auto raises --spp where a rung needs more)",
     )
     p.add_argument(
         "--tolerance-ri",

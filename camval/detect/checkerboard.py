@@ -23,8 +23,13 @@ __all__ = [
     "detect_charuco",
     "detect_checkerboard",
     "load_image",
+    "refine_corners",
     "to_uint8",
 ]
+
+
+SUBPIX_HALF_WINDOW_PX = (7, 7)
+"""Half size of ``cornerSubPix``'s search window (the window is 15 x 15 px)."""
 
 
 class DetectionError(CamvalError, ValueError):
@@ -143,8 +148,7 @@ def detect_checkerboard(
             g, inner_corners, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         )
         if ok:
-            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
-            corners = cv2.cornerSubPix(g, corners, (7, 7), (-1, -1), criteria)
+            corners = refine_corners(g, corners.reshape(-1, 2))
     else:
         raise CamvalError(f"unknown detection method {method!r}; use 'sb' or 'subpix'")
     if not ok or corners is None or len(corners) != n:
@@ -153,6 +157,27 @@ def detect_checkerboard(
         )
     c = canonical_order(g, corners.reshape(-1, 2).astype(np.float64), inner_corners)
     return Detection(name, True, c, np.arange(n), "", size)
+
+
+def refine_corners(gray: np.ndarray, corners_px: np.ndarray) -> np.ndarray:
+    """Refine corner estimates to subpixel positions (``cornerSubPix``, 15 x 15 px window).
+
+    Parameters
+    ----------
+    gray : ndarray of uint8, shape (H, W)
+    corners_px : ndarray of shape (N, 2)
+        Starting points, pixel centres at integers.
+
+    Returns
+    -------
+    ndarray of float64, shape (N, 2)
+    """
+    import cv2
+
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
+    start = np.ascontiguousarray(corners_px, dtype=np.float32).reshape(-1, 1, 2)
+    out = cv2.cornerSubPix(gray, start, SUBPIX_HALF_WINDOW_PX, (-1, -1), criteria)
+    return out.reshape(-1, 2).astype(np.float64)
 
 
 def canonical_order(

@@ -91,6 +91,7 @@ def film_irradiance(
     fused: bool | None = None,
     device: str | None = None,
     dtype: str = "float64",
+    window_px: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
     """Scene irradiance on each pixel (before transmittance and flare), W/m².
 
@@ -119,18 +120,22 @@ def film_irradiance(
         result comes back as numpy (float64).
     dtype : {"float64", "float32"}
         Arithmetic of the torch path (the numpy and fused paths are float64).
+    window_px : (x0, y0, width, height), optional
+        Render only this window of the sensor's pixels (columns ``x0`` to
+        ``x0 + width - 1``, rows ``y0`` to ``y0 + height - 1``): the same values as
+        those pixels of the whole image with the same seed (pinhole_dof: to the
+        blur's border handling at the window's margin).
 
     Returns
     -------
-    ndarray of float64, shape (H, W)
+    ndarray of float64, shape (H, W), or (height, width) of the window
     """
     if not isinstance(target, FlatField) and pose is None:
         raise RenderError(f"{target.name}: a board needs a pose")
     scene = _Scene(target, pose, par.entrance_pupil_z_mm)
-    h, w = sensor.height_px, sensor.width_px
+    x0, y0, w, h = _window(window_px, sensor)
     pattern = sample_pattern(spp, seed)
-    rng = np.random.default_rng(seed)
-    shifts = rng.random((h, w, 4))
+    shifts = _pixel_shifts(seed, sensor.width_px, (x0, y0, w, h))
     from camval.models.approximate import PinholeDofModel
     from camval.models.spectral import SpectralModel
 
@@ -142,21 +147,39 @@ def film_irradiance(
         "device": device,
         "dtype": dtype,
     }
+    if isinstance(model, PinholeDofModel):
+        from camval.render.postdof import blur_by_depth, pixel_depth_mm
+
+        # the blur reaches past the window: render a margin of its largest radius
+        depth = pixel_depth_mm(model, pose, sensor)
+        radius = 0.5 * np.max(model.coc_diameter_mm(depth[y0 : y0 + h, x0 : x0 + w]))
+        m = math.ceil(float(radius) / sensor.pixel_pitch_mm) + 2
+        wx0, wy0 = max(0, x0 - m), max(0, y0 - m)
+        wx1, wy1 = min(sensor.width_px, x0 + w + m), min(sensor.height_px, y0 + h + m)
+        wide = (wx0, wy0, wx1 - wx0, wy1 - wy0)
+        sharp = film_irradiance(
+            model.pinhole(), par, target, pose, sensor, spp=spp, seed=seed, window_px=wide, **same
+        )
+        blurred = blur_by_depth(sharp, model, depth[wy0:wy1, wx0:wx1], sensor)
+        return blurred[y0 - wy0 : y0 - wy0 + h, x0 - wx0 : x0 - wx0 + w]
     if isinstance(model, SpectralModel):
         # each wavelength node with its share of the samples, summed with its weight
         share = max(1, math.ceil(spp / len(model.members)))
         return sum(
-            w
-            * film_irradiance(m, par, target, pose, sensor, spp=share, seed=seed * 7919 + k, **same)
-            for k, (m, w) in enumerate(zip(model.members, model.weights, strict=True))
+            wt
+            * film_irradiance(
+                m,
+                par,
+                target,
+                pose,
+                sensor,
+                spp=share,
+                seed=seed * 7919 + k,
+                window_px=window_px,
+                **same,
+            )
+            for k, (m, wt) in enumerate(zip(model.members, model.weights, strict=True))
         )
-    if isinstance(model, PinholeDofModel):
-        from camval.render.postdof import blur_by_depth, pixel_depth_mm
-
-        sharp = film_irradiance(
-            model.pinhole(), par, target, pose, sensor, spp=spp, seed=seed, **same
-        )
-        return blur_by_depth(sharp, model, pixel_depth_mm(model, pose, sensor), sensor)
     if fused is None:
         from camval.models.approximate import PinholeModel, ThickLensModel
         from camval.models.geometric import GeometricModel
@@ -174,7 +197,9 @@ def film_irradiance(
     if fused and device is not None:
         raise RenderError("the fused kernel runs on the CPU with numpy; drop device= or fused=True")
     if fused:
-        return _fused(model, target, pose, sensor, pattern, shifts, par.entrance_pupil_z_mm)
+        return _fused(
+            model, target, pose, sensor, pattern, shifts, par.entrance_pupil_z_mm, (x0, y0, w, h)
+        )
     if device is not None:
         ops = get_ops(backend="torch")
         if dtype not in ("float64", "float32"):
@@ -186,10 +211,10 @@ def film_irradiance(
     pattern_b = ops.to_backend(pattern, like=like)
     out = np.zeros((h, w))
     rows_per_tile = max(1, tile_samples // (w * spp))
-    cols = ops.to_backend(np.arange(w, dtype=float), like=like)
+    cols = ops.to_backend(np.arange(x0, x0 + w, dtype=float), like=like)
     for r0 in range(0, h, rows_per_tile):
         r1 = min(h, r0 + rows_per_tile)
-        rows = ops.to_backend(np.arange(r0, r1, dtype=float), like=like)
+        rows = ops.to_backend(np.arange(y0 + r0, y0 + r1, dtype=float), like=like)
         # samples: (rows, cols, spp, 4), shifted per pixel, wrapped into [0, 1)
         smp = (
             pattern_b[None, None, :, :] + ops.to_backend(shifts[r0:r1], like=like)[:, :, None, :]
@@ -214,14 +239,51 @@ def film_irradiance(
     return out
 
 
-def _fused(model, target, pose, sensor, pattern, shifts, z_ep) -> np.ndarray:
+def _pixel_shifts(seed: int, sensor_width_px: int, window: tuple[int, int, int, int]) -> np.ndarray:
+    """Per-pixel Cranley-Patterson offsets of a window, shape (height, width, 4).
+
+    The whole image's offsets are one stream of ``default_rng(seed)`` in row-major
+    pixel order; a window takes its rows out of that stream (PCG64 jumps ahead), so
+    a window renders exactly what the whole image has there.
+    """
+    x0, y0, w, h = window
+    state = np.random.PCG64(seed).state
+    # whole rows are one run of the stream; a narrower window jumps ahead row by row
+    whole_rows = x0 == 0 and w == sensor_width_px
+    rows = [(y0, h)] if whole_rows else [(y, 1) for y in range(y0, y0 + h)]
+    parts = []
+    for y, n_rows in rows:
+        bits = np.random.PCG64()
+        bits.state = state
+        bits.advance((y * sensor_width_px + x0) * 4)
+        parts.append(np.random.Generator(bits).random((n_rows, w, 4)))
+    return np.concatenate(parts)
+
+
+def _window(
+    window_px: tuple[int, int, int, int] | None, sensor: SensorModel
+) -> tuple[int, int, int, int]:
+    """Return ``(x0, y0, width, height)`` of the pixels to render, checked against the sensor."""
+    if window_px is None:
+        return 0, 0, sensor.width_px, sensor.height_px
+    x0, y0, w, h = (int(v) for v in window_px)
+    if not (x0 >= 0 and y0 >= 0 and w > 0 and h > 0):
+        raise RenderError(f"render window {window_px} must start at >= 0 and have a positive size")
+    if x0 + w > sensor.width_px or y0 + h > sensor.height_px:
+        raise RenderError(
+            f"render window {window_px} reaches past the {sensor.width_px} x {sensor.height_px} sensor"
+        )
+    return x0, y0, w, h
+
+
+def _fused(model, target, pose, sensor, pattern, shifts, z_ep, window) -> np.ndarray:
     """Run the fused kernel with the parameters of the model and target."""
     from camval.models.approximate import PinholeModel, ThickLensModel
     from camval.models.geometric import GeometricModel
     from camval.models.mapped import MappedModel
     from camval.render import fused as fk
 
-    h, w = sensor.height_px, sensor.width_px
+    x0, y0, w, h = window
     empty = np.zeros(2)
     radii, bounds = empty, np.zeros((2, 4))
     zs = cs = semis = etas = np.zeros(1)
@@ -292,6 +354,8 @@ def _fused(model, target, pose, sensor, pattern, shifts, z_ep) -> np.ndarray:
         rot, trans = np.ascontiguousarray(pose.R), np.ascontiguousarray(pose.t_mm)
     cu, cv = sensor.principal_point_px
     out = np.zeros((h, w))
+    # the window's pixel (0, 0) is the sensor's (x0, y0)
+    cu, cv = cu - x0, cv - y0
     fk.render_kernel(
         out,
         np.ascontiguousarray(pattern),

@@ -189,10 +189,11 @@ def render_views(
     distance_spread : float
         Generated distances lie within ``±distance_spread`` of the nominal one.
     model : str
-        A rung of :data:`camval.models.LADDER`, or ``"auto"``: the cheapest rung whose
-        predicted error for this scene stays within ``tolerance_px`` and
-        ``tolerance_ri`` (:func:`camval.models.auto.choose_model`; the choice and its
-        reasons go into the truth document as ``model_choice``).
+        A rung of :data:`camval.models.LADDER`, or ``"auto"``: the cheapest rung (and
+        samples per pixel, ``spp`` or more) whose predicted error for this scene,
+        sampling noise included, stays within ``tolerance_px`` and ``tolerance_ri``
+        (:func:`camval.models.auto.choose_model`; the choice and its reasons go into
+        the truth document as ``model_choice``, the samples used as ``spp``).
     tolerance_px, tolerance_ri : float
         Tolerances of ``model="auto"`` (px; relative illumination).
     spp : int
@@ -261,9 +262,14 @@ def render_views(
             points,
             tolerance_px=tolerance_px,
             tolerance_ri=tolerance_ri,
+            target=target if board else None,
+            poses=poses if board else None,
+            spp=spp,
             seed=seed,
         )
         model = choice.model
+        # the chooser may raise the samples per pixel (never lowers them)
+        spp = choice.spp
         if progress:
             import sys
 

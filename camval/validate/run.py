@@ -375,6 +375,8 @@ def validate(
     )
     # falloff: flat field through the same lens, fitted, against the relative illumination
     rendered_model = views.truth["model"]
+    # --model auto may have raised the samples per pixel
+    spp = views.truth["spp"]
     flat = render_views(
         p,
         load_target("flat_field"),

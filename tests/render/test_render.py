@@ -13,8 +13,8 @@ import pytest
 from camval.cli import main
 from camval.models import make_model
 from camval.optics import load_lens, paraxial_analysis
-from camval.render.renderer import film_irradiance
-from camval.render.views import render_views
+from camval.render.renderer import RenderError, film_irradiance
+from camval.render.views import board_poses, default_distance_mm, focus_for_distance, render_views
 from camval.sensor.exposure import ExposureSettings, FocalPlaneShutter, LeafShutter, expose
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
@@ -435,3 +435,32 @@ def test_wide_lens_boards_are_placed_by_field_out_to_the_image_circle():
         widest.append(math.degrees(theta.max()))
     # corner views reach far beyond what a pinhole placement gives (58° at the frame corner)
     assert max(widest) > 65.0
+
+
+@pytest.mark.parametrize(
+    ("rung", "fused"),
+    [
+        (r, f)
+        for r in ("pinhole", "pinhole_dof", "mapped", "geometric", "spectral")
+        for f in (True, False)
+    ],
+)
+def test_a_window_renders_exactly_those_pixels_of_the_whole_image(rung, fused):
+    board = load_target("checkerboard_9x6_20mm")
+    sensor = SensorModel(width_px=160, height_px=120, pixel_pitch_um=160.0)
+    p = load_lens("dgauss.50mm")
+    distance = default_distance_mm(board, paraxial_analysis(p).f_eq_mm, sensor)
+    # f/2.8 focused behind the board: edges blurred, noise at 16 samples
+    focus = focus_for_distance(p, 1.3 * distance, f_number=2.8)
+    par = paraxial_analysis(p, f_number=2.8, focus_mm=focus)
+    m = make_model(rung, p, focus_mm=focus, f_number=2.8, max_film_radius_mm=16.1)
+    pose = board_poses(p, par, board, sensor, count=1, distance_mm=distance, seed=3)[0]
+    whole = film_irradiance(m, par, board, pose, sensor, spp=16, seed=4, fused=fused)
+    window = film_irradiance(
+        m, par, board, pose, sensor, spp=16, seed=4, fused=fused, window_px=(37, 21, 30, 25)
+    )
+    assert window.shape == (25, 30)
+    assert np.abs(window - whole[21:46, 37:67]).max() <= 1e-12 * whole.max()
+    assert np.ptp(window) > 0.1 * whole.max()  # the window holds edges
+    with pytest.raises(RenderError, match="reaches past"):
+        film_irradiance(m, par, board, pose, sensor, spp=1, seed=0, window_px=(150, 0, 20, 5))

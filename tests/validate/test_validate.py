@@ -162,6 +162,8 @@ def test_validate_with_the_auto_model_records_its_choice(tmp_path, capsys):
     assert r.settings["model"] == choice["model"] != "geometric"
     assert [q["model"] for q in choice["predictions"]][-1] == "spectral"
     assert choice["reason"].startswith(choice["model"])
+    # the samples the choice was made for are the ones rendered (auto never lowers them)
+    assert r.settings["spp"] == choice["spp"] >= choice["requested_spp"] == 8
     args = ["validate", "wide.22mm", "--size", "64x48", "--pixel-um", "400", "-o", str(tmp_path)]
     assert main([*args, "--model", "auto"]) == 2
     assert "--tolerance-px" in capsys.readouterr().err
