@@ -304,7 +304,7 @@ def choose_model(
         for _, _, rung, n in queue:
             if rung in hopeless:
                 continue
-            bias, noise = pilot.measure(models[rung], n)
+            bias, beyond_noise, noise = pilot.measure(models[rung], n)
             q = replace(
                 base[rung],
                 position_px=max(base[rung].position_px, bias),
@@ -316,8 +316,9 @@ def choose_model(
             if q.meets(tolerance_px, tolerance_ri):
                 chosen = q
                 break
-            if q.position_px >= tolerance_px:
-                # the detected bias alone misses: more samples will not help
+            if max(base[rung].position_px, beyond_noise) >= tolerance_px:
+                # the model error, or a detected bias that is not noise, alone misses:
+                # more samples will not help
                 hopeless.add(rung)
         predictions = [latest[q.model] for q in errors]
     if chosen is None:
@@ -468,10 +469,23 @@ class CornerPilot:
         self.chosen = np.array(chosen)
         self.corners_px = corners_px[self.chosen]
         self.view_index = self.chosen // per_view
-        self.reference_px = self._detect(reference, self.REFERENCE_SPP, repeats=1)[:, 0]
+        self.reference = reference
+        self._references: dict[int, np.ndarray] = {}
 
-    def _detect(self, model: LensModel, spp: int, repeats: int) -> np.ndarray:
-        """Refined corners of ``repeats`` renders of each window, shape (corners, repeats, 2)."""
+    def reference_px(self, spp: int) -> np.ndarray:
+        """Return the reference's refined pilot corners at ``spp`` samples, (corners, 2).
+
+        Rendered once for each ``spp``.
+        """
+        if spp not in self._references:
+            self._references[spp] = self._detect(self.reference, spp, 1, stream=1)[:, 0]
+        return self._references[spp]
+
+    def _detect(self, model: LensModel, spp: int, repeats: int, stream: int = 0) -> np.ndarray:
+        """Refined corners of ``repeats`` renders of each window, shape (corners, repeats, 2).
+
+        ``stream`` separates the seeds of the reference's renders from the rungs'.
+        """
         from camval.detect.checkerboard import refine_corners, to_uint8
         from camval.render.renderer import film_irradiance
 
@@ -491,7 +505,7 @@ class CornerPilot:
                         self.poses[view],
                         self.sensor,
                         spp=spp,
-                        seed=(self.seed + 1) * 100_003 + k * repeats + r,
+                        seed=((self.seed + 1) * 100_003 + k * repeats + r) * 2 + stream,
                         window_px=(x0, y0, size_x, size_y),
                     )
                     for r in range(repeats)
@@ -503,19 +517,27 @@ class CornerPilot:
             out[k] = [refine_corners(g, start)[0] + (x0, y0) for g in gray]
         return out
 
-    def measure(self, model: LensModel, spp: int) -> tuple[float, float]:
-        """Return the detected bias and the sampling noise of a rung at ``spp``, px.
+    def measure(self, model: LensModel, spp: int) -> tuple[float, float, float]:
+        """Return the detected bias, the part of it beyond noise, and the sampling noise, px.
 
-        bias: the largest distance of a pilot corner's mean position over the
-        repeats from the reference's; noise: the largest per-corner RMS scatter σ
+        bias: the largest distance of a pilot corner's mean position over the repeats
+        from the reference's, the reference rendered with at least four times the
+        samples (its noise then at most half the rung's, for noise falling as
+        ``spp^-1/2`` or faster). Beyond noise: the largest such distance less twice
+        its standard error (the mean's and the reference's), 0 at least; a bias that
+        more samples cannot remove. noise: the largest per-corner RMS scatter σ
         times √(ln N) for the scene's N corners.
         """
+        ref_spp = max(self.REFERENCE_SPP, 4 * spp)
         found = self._detect(model, spp, self.repeats)
         mean = found.mean(axis=1)
-        bias = float(np.max(np.hypot(*(mean - self.reference_px).T)))
         scatter = found - mean[:, None, :]
         rms = np.sqrt(np.sum(scatter**2, axis=(1, 2)) / (self.repeats - 1))
-        return bias, float(np.max(rms)) * math.sqrt(math.log(max(self.total_corners, 2)))
+        dist = np.hypot(*(mean - self.reference_px(ref_spp)).T)
+        standard_error = rms * np.sqrt(1.0 / self.repeats + spp / ref_spp)
+        beyond = float(max(0.0, np.max(dist - 2.0 * standard_error)))
+        noise = float(np.max(rms)) * math.sqrt(math.log(max(self.total_corners, 2)))
+        return float(np.max(dist)), beyond, noise
 
 
 def _scene_points(

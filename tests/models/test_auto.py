@@ -97,7 +97,7 @@ def test_piloted_noise_matches_the_scatter_of_whole_renders():
     pilot = CornerPilot(
         par, BOARD, poses, SENSOR, geometric, mapped=make_model("mapped", p, **build), seed=2
     )
-    bias, noise = pilot.measure(geometric, 16)
+    bias, beyond_noise, noise = pilot.measure(geometric, 16)
     sigma_pilot = noise / np.sqrt(np.log(len(pts)))
     runs = np.stack([corners(p, par, poses, "geometric", 16, seed=s) for s in range(5)])
     scatter = runs - runs.mean(axis=0)
@@ -105,9 +105,9 @@ def test_piloted_noise_matches_the_scatter_of_whole_renders():
     assert 0.5 * sigma_whole <= sigma_pilot <= 2.0 * sigma_whole
     # held to itself, a rung's detected bias is its noise (of the mean of six renders
     # and of the one reference render), not a model error
-    assert bias <= 1.5 * noise
+    assert bias <= 1.5 * noise and beyond_noise <= 0.5 * sigma_pilot
     # more samples, less noise
-    assert pilot.measure(geometric, 64)[1] < 0.7 * noise
+    assert pilot.measure(geometric, 64)[2] < 0.7 * noise
 
 
 def test_looser_tolerance_never_picks_a_dearer_rung():
