@@ -79,12 +79,25 @@ def blur_by_depth(
     hi = np.minimum(lo + 1, len(levels) - 1)
     frac = pos - lo
     out = np.zeros_like(src)
+    h, w = src.shape
     for k, r in enumerate(levels):
-        weight = np.where(lo == k, 1 - frac, 0.0) + np.where(hi == k, frac, 0.0)
-        if not weight.any():
+        near = (lo == k) | (hi == k)
+        rows, cols = np.flatnonzero(near.any(axis=1)), np.flatnonzero(near.any(axis=0))
+        if len(rows) == 0:
             continue
-        level = src if r == 0 else cv2.filter2D(src, -1, _disk(r), borderType=cv2.BORDER_REFLECT)
-        out += weight * level
+        # only the pixels of this level, and the kernel's reach about them: the same
+        # as filtering the whole image (the border is reflected where the image ends)
+        y0, y1, x0, x1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1
+        kernel = _disk(r) if r > 0 else None
+        m = 0 if kernel is None else kernel.shape[0] // 2
+        py0, py1, px0, px1 = max(0, y0 - m), min(h, y1 + m), max(0, x0 - m), min(w, x1 + m)
+        part = src[py0:py1, px0:px1]
+        if kernel is not None:
+            part = cv2.filter2D(part, -1, kernel, borderType=cv2.BORDER_REFLECT)
+        part = part[y0 - py0 : y1 - py0, x0 - px0 : x1 - px0]
+        lo_k, hi_k, f_k = lo[y0:y1, x0:x1], hi[y0:y1, x0:x1], frac[y0:y1, x0:x1]
+        weight = np.where(lo_k == k, 1 - f_k, 0.0) + np.where(hi_k == k, f_k, 0.0)
+        out[y0:y1, x0:x1] += weight * part
     return out
 
 

@@ -134,8 +134,8 @@ def film_irradiance(
         raise RenderError(f"{target.name}: a board needs a pose")
     scene = _Scene(target, pose, par.entrance_pupil_z_mm)
     x0, y0, w, h = _window(window_px, sensor)
-    pattern = sample_pattern(spp, seed)
-    shifts = _pixel_shifts(seed, sensor.width_px, (x0, y0, w, h))
+    if spp < 1:
+        raise RenderError(f"samples per pixel must be >= 1, got {spp}")
     from camval.models.approximate import PinholeDofModel
     from camval.models.spectral import SpectralModel
 
@@ -180,6 +180,8 @@ def film_irradiance(
             )
             for k, (m, wt) in enumerate(zip(model.members, model.weights, strict=True))
         )
+    pattern = sample_pattern(spp, seed)
+    shifts = _pixel_shifts(seed, sensor.width_px, (x0, y0, w, h))
     if fused is None:
         from camval.models.approximate import PinholeModel, ThickLensModel
         from camval.models.geometric import GeometricModel

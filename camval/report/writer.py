@@ -200,6 +200,33 @@ def _lens_drawing(lens: dict[str, Any]) -> str | None:
         return base64.b64encode(png.read_bytes()).decode()
 
 
+def _model_choice_html(choice: dict[str, Any] | None) -> list[str]:
+    """Return the ``--model auto`` choice as HTML: its reason and every rung's prediction."""
+    if not choice:
+        return []
+    e = html.escape
+
+    def num(v: Any) -> str:
+        return "n/a" if v is None else f"{v:.3g}"
+
+    rows = [
+        "<h3>Lens model (auto)</h3>",
+        f"<p>{e(choice['reason'])}</p>",
+        "<table><tr><th>rung</th><th>spp</th><th>position px</th><th>detected bias px</th>"
+        "<th>sampling noise px</th><th>blur px</th><th>RI error</th><th>error px</th></tr>",
+    ]
+    for q in choice["predictions"]:
+        mark = " class='ok'" if q["model"] == choice["model"] else ""
+        rows.append(
+            f"<tr{mark}><td>{e(q['model'])}</td><td>{q['spp'] if q['spp'] is not None else 'n/a'}</td>"
+            f"<td>{num(q['position_px'])}</td><td>{num(q.get('pilot_bias_px'))}</td>"
+            f"<td>{num(q.get('noise_px'))}</td><td>{num(q['blur_px'])}</td>"
+            f"<td>{num(q['ri_error'])}</td><td>{num(q['error_px'])}</td></tr>"
+        )
+    rows.append("</table>")
+    return rows
+
+
 def render_html(report: dict[str, Any]) -> str:
     """Return a self-contained HTML page (plots embedded as PNG) of the report document."""
     e = html.escape
@@ -227,6 +254,7 @@ def render_html(report: dict[str, Any]) -> str:
             )
         parts.append("</table>")
         s = lens.get("settings", {})
+        parts += _model_choice_html(s.get("model_choice"))
         parts.append(
             f"<p><small>settings: <code>{e(json.dumps({k: v for k, v in s.items() if k != 'calibration'}))}</code></small></p>"
         )

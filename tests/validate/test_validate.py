@@ -164,6 +164,11 @@ def test_validate_with_the_auto_model_records_its_choice(tmp_path, capsys):
     assert choice["reason"].startswith(choice["model"])
     # the samples the choice was made for are the ones rendered (auto never lowers them)
     assert r.settings["spp"] == choice["spp"] >= choice["requested_spp"] == 8
+    # the report's JSON holds it (no NaN) and its page shows every rung's prediction
+    out = write_report(build_report([r], command=["camval", "validate"]), tmp_path / "rep")
+    assert json.loads((out / "report.json").read_text())["lenses"][0]["settings"]["model_choice"]
+    page = (out / "index.html").read_text()
+    assert "Lens model (auto)" in page and all(q["model"] in page for q in choice["predictions"])
     args = ["validate", "wide.22mm", "--size", "64x48", "--pixel-um", "400", "-o", str(tmp_path)]
     assert main([*args, "--model", "auto"]) == 2
     assert "--tolerance-px" in capsys.readouterr().err
