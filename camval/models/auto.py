@@ -202,9 +202,11 @@ def choose_model(
         let the sampling noise be piloted.
     spp : int, optional
         Samples per pixel asked for. With a board and its poses, each rung's
-        prediction includes its sampling noise at this many samples, and more are
-        tried (doubling, up to ``max_spp``) where no rung meets the tolerance.
-        Without it (or for a flat field) the prediction is the model error only.
+        prediction includes its sampling noise and detected bias (piloted by
+        :class:`CornerPilot`), and a rung that misses only by its noise is tried
+        with more samples (doubling, up to ``max_spp``), the (rung, samples) pairs
+        cheapest first. Without it (or for a flat field) the prediction is the
+        model error only.
     max_spp : int
     max_points : int
         Scene points analysed (a seeded subset).
