@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -181,6 +181,7 @@ def choose_model(
     max_spp: int = 1024,
     max_points: int = 300,
     seed: int = 0,
+    truth: Literal["spectral", "geometric"] = "spectral",
 ) -> ModelChoice:
     """Predict each rung's error for the scene and choose the cheapest within tolerance.
 
@@ -211,6 +212,11 @@ def choose_model(
     max_points : int
         Scene points analysed (a seeded subset).
     seed : int
+    truth : {"spectral", "geometric"}
+        What the rungs are held to: the polychromatic image (a real camera's), or
+        the monochrome trace at the reference wavelength (where the render is
+        compared with the prescription's monochrome mapping, as validate does;
+        the spectral rung then errs by the lateral colour).
 
     Raises
     ------
@@ -250,10 +256,14 @@ def choose_model(
         "mapped", p, focus_mm=par.focus_mm, f_number=par.f_number, max_film_radius_mm=radius_mm
     )
     ri_cos4 = _cos4_error(mapped, par, sensor.half_diagonal_mm)
-    # the truth is the polychromatic image: the traced centroid moved by the lateral
-    # colour (spectral mean against the reference wavelength)
+    if truth not in ("spectral", "geometric"):
+        raise CamvalError(f"truth must be 'spectral' or 'geometric', got {truth!r}")
+    # the polychromatic image is the traced centroid moved by the lateral colour
+    # (spectral mean against the reference wavelength)
     colour_mm, spectral = _lateral_colour_mm(p, par, geometric, lens_pts, radius_mm)
-    truth = real + colour_mm
+    colour = float(np.max(np.hypot(*colour_mm.T))) / pitch
+    polychromatic = truth == "spectral"
+    target_mm = real + colour_mm if polychromatic else real
     models: dict[str, LensModel] = {"geometric": geometric, "spectral": spectral, "mapped": mapped}
     errors = []
     for rung in LADDER:
@@ -264,14 +274,13 @@ def choose_model(
                 rung, p, focus_mm=par.focus_mm, f_number=par.f_number, max_film_radius_mm=radius_mm
             )
         xy, _, ok = image_points(models[rung], lens_pts)
-        d = np.hypot(*(xy - truth).T) / pitch
+        d = np.hypot(*(xy - target_mm).T) / pitch
         pos = float(np.max(np.where(ok, d, np.inf)))
         blur = float(np.max(blur_real)) if rung in ("pinhole", "mapped") else 0.0
         ri_err = 0.0 if rung == "mapped" else ri_cos4
         errors.append(RungPrediction(rung, pos, blur, ri_err))
-    colour_px = np.hypot(*colour_mm.T) / pitch
-    errors.append(RungPrediction("geometric", float(np.max(colour_px)), 0.0, 0.0))
-    errors.append(RungPrediction("spectral", 0.0, 0.0, 0.0))
+    errors.append(RungPrediction("geometric", colour if polychromatic else 0.0, 0.0, 0.0))
+    errors.append(RungPrediction("spectral", 0.0 if polychromatic else colour, 0.0, 0.0))
 
     pilot = None
     if spp is not None and isinstance(target, Checkerboard) and poses and points_cam_mm is not None:
@@ -284,7 +293,14 @@ def choose_model(
         asymmetry = np.full(len(points_cam_mm), np.nan)
         asymmetry[picked] = np.hypot(*(real - chief).T) / pitch
         pilot = CornerPilot(
-            par, target, poses, sensor, spectral, mapped=mapped, asymmetry_px=asymmetry, seed=seed
+            par,
+            target,
+            poses,
+            sensor,
+            spectral if polychromatic else geometric,
+            mapped=mapped,
+            asymmetry_px=asymmetry,
+            seed=seed,
         )
     chosen: RungPrediction | None = None
     if pilot is None:

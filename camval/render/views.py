@@ -160,6 +160,7 @@ def render_views(
     distance_spread: float = 0.15,
     tolerance_px: float | None = None,
     tolerance_ri: float = 0.02,
+    auto_truth: Literal["spectral", "geometric"] = "spectral",
     spp: int = 16,
     f_number: float | None = None,
     focus_mm: float | None = None,
@@ -196,6 +197,9 @@ def render_views(
         the truth document as ``model_choice``, the samples used as ``spp``).
     tolerance_px, tolerance_ri : float
         Tolerances of ``model="auto"`` (px; relative illumination).
+    auto_truth : {"spectral", "geometric"}
+        What ``model="auto"`` holds the rungs to: the polychromatic image, or the
+        monochrome trace (validate, whose truth is the monochrome mapping).
     spp : int
         Samples per pixel (pixel area and aperture).
     f_number, focus_mm : float, optional
@@ -266,6 +270,7 @@ def render_views(
             poses=poses if board else None,
             spp=spp,
             seed=seed,
+            truth=auto_truth,
         )
         model = choice.model
         # the chooser may raise the samples per pixel (never lowers them)

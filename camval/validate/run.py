@@ -331,6 +331,8 @@ def validate(
         model=model,
         tolerance_px=tolerance_px,
         tolerance_ri=tolerance_ri,
+        # the comparisons are against the prescription's monochrome mapping
+        auto_truth="geometric",
         poses=pose_set,
         spp=spp,
         f_number=f_number,

@@ -7,6 +7,7 @@ import pytest
 
 from camval.cli import main
 from camval.detect.checkerboard import detect_checkerboard
+from camval.errors import CamvalError
 from camval.models import make_model
 from camval.models.auto import CornerPilot, choose_model
 from camval.optics import load_lens, paraxial_analysis
@@ -131,3 +132,17 @@ def test_auto_needs_a_tolerance(tmp_path, capsys):
     larger = ["--size", "320x240", "--pixel-um", "80"]
     assert main([*args, *larger, "--model", "auto", "--tolerance-px", "5"]) == 0
     assert "model auto chose" in capsys.readouterr().out
+
+
+def test_the_truth_held_to_decides_which_trace_carries_the_colour():
+    # polychromatic truth: the monochrome trace errs by the lateral colour; held to
+    # the monochrome trace (validate's truth), the spectral one does, by the same
+    p, par, _, pts = scene("dgauss.50mm", count=2)
+    colour = {}
+    for truth in ("spectral", "geometric"):
+        c = choose_model(p, par, SENSOR, pts, tolerance_px=1.0, truth=truth)
+        colour[truth] = {q.model: q.position_px for q in c.predictions}
+    assert colour["spectral"]["spectral"] == 0.0 == colour["geometric"]["geometric"]
+    assert colour["spectral"]["geometric"] == colour["geometric"]["spectral"] > 0.2
+    with pytest.raises(CamvalError, match="truth"):
+        choose_model(p, par, SENSOR, pts, tolerance_px=1.0, truth="mono")
