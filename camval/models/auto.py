@@ -4,11 +4,12 @@ Before rendering, each rung's error for this scene (lens, focus, f-number, the
 scene points' distances, the sensor) is predicted by analysis:
 
 * **position** (px): where the rung images the scene points against where the real
-  lens does. The truth is the polychromatic image: the PSF centroid of the full
-  trace (:func:`camval.render.truth.image_points`) moved by the lateral colour
-  (the photopic-weighted centroid over the spectral nodes against the reference
-  wavelength's). This carries distortion, the pupil's movement at the points' own
-  distances and, for every monochrome rung, lateral colour;
+  lens does. The truth (``truth=``) is the polychromatic image, the PSF centroid of
+  the full trace (:func:`camval.render.truth.image_points`) moved by the lateral
+  colour (the photopic-weighted centroid over the spectral nodes against the
+  reference wavelength's), or the monochrome trace itself (what validate compares
+  with). This carries distortion, the pupil's movement at the points' own distances
+  and lateral colour;
 * **blur** (px): the radius of the defocus blur the rung leaves out. The real
   defocus blur of each point is its circle of confusion through the entrance pupil
   (``PinholeDofModel.coc_diameter_mm``); the pinhole and the mapped model have
@@ -23,7 +24,7 @@ scene points' distances, the sensor) is predicted by analysis:
   (:class:`CornerPilot`) renders small windows about 24 of the scene's hardest corners
   six times with different seeds at the rung's samples per pixel, refines them with
   ``cornerSubPix`` as the detector does, and compares with the same windows of the
-  spectral trace at 256 samples. Noise: the largest per-corner RMS scatter σ times
+  truth's trace at 256 samples (at least four times the rung's). Noise: the largest per-corner RMS scatter σ times
   ``√(ln N)`` for the scene's N corners (the Rayleigh tail of a 2-D Gaussian);
   bias: the largest distance of a corner's mean from the reference's, which raises
   the position error where it is larger. Only rungs whose model error leaves room
