@@ -26,17 +26,23 @@ __all__ = ["LEVEL_STEP_PX", "blur_by_depth", "pixel_depth_mm"]
 LEVEL_STEP_PX = 0.5
 
 
-def pixel_depth_mm(model: PinholeDofModel, pose: Pose | None, sensor: SensorModel) -> np.ndarray:
+def pixel_depth_mm(
+    model: PinholeDofModel,
+    pose: Pose | None,
+    sensor: SensorModel,
+    window_px: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
     """Axial distance from the entrance pupil of what each pixel centre sees, shape (H, W).
 
     The board plane (extended beyond the board, whose background is uniform); the
     focused distance where the pixel's ray misses the plane, and for a flat field.
+    ``window_px`` ``(x0, y0, width, height)``: only those pixels, shape (height, width).
     """
-    h, w = sensor.height_px, sensor.width_px
+    x0, y0, w, h = window_px or (0, 0, sensor.width_px, sensor.height_px)
     focus = model.focus_distance_mm
     if pose is None:
         return np.full((h, w), focus)
-    jj, ii = np.mgrid[0:h, 0:w].astype(float)
+    jj, ii = np.mgrid[y0 : y0 + h, x0 : x0 + w].astype(float)
     film = film_from_pixel(np.stack([ii, jj], axis=-1), sensor)
     # pinhole rays in the camera frame (x right, y down, z forward): film (x, y) looks
     # toward (-x, -y) in the lens frame, i.e. (-x, +y) in the camera frame

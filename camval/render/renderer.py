@@ -151,8 +151,9 @@ def film_irradiance(
         from camval.render.postdof import blur_by_depth, pixel_depth_mm
 
         # the blur reaches past the window: render a margin of its largest radius
-        depth = pixel_depth_mm(model, pose, sensor)
-        radius = 0.5 * np.max(model.coc_diameter_mm(depth[y0 : y0 + h, x0 : x0 + w]))
+        # (the depth of the window's pixels only: a pilot renders many small windows)
+        depth = pixel_depth_mm(model, pose, sensor, (x0, y0, w, h))
+        radius = 0.5 * np.max(model.coc_diameter_mm(depth))
         m = math.ceil(float(radius) / sensor.pixel_pitch_mm) + 2
         wx0, wy0 = max(0, x0 - m), max(0, y0 - m)
         wx1, wy1 = min(sensor.width_px, x0 + w + m), min(sensor.height_px, y0 + h + m)
@@ -160,7 +161,7 @@ def film_irradiance(
         sharp = film_irradiance(
             model.pinhole(), par, target, pose, sensor, spp=spp, seed=seed, window_px=wide, **same
         )
-        blurred = blur_by_depth(sharp, model, depth[wy0:wy1, wx0:wx1], sensor)
+        blurred = blur_by_depth(sharp, model, pixel_depth_mm(model, pose, sensor, wide), sensor)
         return blurred[y0 - wy0 : y0 - wy0 + h, x0 - wx0 : x0 - wx0 + w]
     if isinstance(model, SpectralModel):
         # each wavelength node with its share of the samples, summed with its weight
