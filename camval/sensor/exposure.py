@@ -10,8 +10,9 @@ with transmittance τ (0.95 per glass-air surface by default, or Fresnel),
 veiling flare ``E_f = E_i,mean · flare_fraction + flare_irradiance``, shutter
 efficiency η and exposure time t (which a focal-plane shutter makes vary across
 the frame). The sensor turns H into photons (at the reference wavelength),
-electrons (QE, Bayer site response), adds photon shot noise and read noise, clips
-at full well, and quantises to DN above the black level.
+electrons (QE, Bayer site response), adds photon shot noise, saturates at the
+full well, adds read noise about the black level, and quantises to DN; only the
+ADC clips the result, at 0 and the white level (dark pixels read below black).
 """
 
 from __future__ import annotations
@@ -238,12 +239,14 @@ def expose(
     photons = exposure_J_m2 * area_m2 * photons_per_joule(wavelength_nm)
     gain = np.tile(_mosaic_gain(sensor), (math.ceil(h / 2), math.ceil(w / 2)))[:h, :w]
     electrons = photons * sensor.quantum_efficiency * gain
-    signal = electrons
-    if rng is not None:
-        signal = rng.poisson(electrons).astype(float) + rng.normal(
-            0.0, sensor.read_noise_e, electrons.shape
-        )
-    signal = np.clip(signal, 0.0, sensor.full_well_e)
+    # the photodiode saturates at its full well (charge, before the read-out chain)
+    if rng is None:
+        signal = np.minimum(electrons, sensor.full_well_e)
+    else:
+        signal = np.minimum(rng.poisson(electrons).astype(float), sensor.full_well_e)
+        # read noise is added after the well and about the black level: dark pixels
+        # read below it; only the ADC clips (at 0 and the white level, in DN, below)
+        signal = signal + rng.normal(0.0, sensor.read_noise_e, electrons.shape)
     dn = signal / sensor.gain_e_per_dn + sensor.black_level_dn
     white = sensor.white_level_dn
     if sensor.tone_curve == "srgb":

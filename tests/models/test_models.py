@@ -10,8 +10,7 @@ import pytest
 from camval.errors import CamvalError
 from camval.models import disk_sample, make_model
 from camval.optics import load_lens, paraxial_analysis
-from camval.trace.analysis import pupil_irradiance
-from camval.trace.tracer import lens_geometry
+from tests.brute_force import brute_force_irradiance
 
 
 def stratified(n, seed=0):
@@ -78,18 +77,25 @@ def test_thick_lens_separates_principal_planes():
 
 
 @pytest.mark.parametrize(
-    ("name", "heights"), [("dgauss.50mm", [0.0, 10.0, 19.0]), ("fisheye.10mm", [0.0, 6.0, 12.0])]
+    ("name", "heights"),
+    [
+        ("dgauss.50mm", [0.0, 10.0, 19.0]),
+        ("wide.22mm", [0.0, 8.0, 15.0]),
+        ("fisheye.10mm", [0.0, 6.0, 12.0]),
+    ],
 )
-def test_geometric_weights_average_to_pupil_irradiance(name, heights):
+def test_geometric_weights_average_to_the_brute_force_irradiance(name, heights):
+    # the model's samples (inside its exit-pupil bounds, weighted cos^4/dz^2 on the
+    # rear plane) against directions counted on a grid, with neither bounds nor weights
     p = load_lens(name)
     par = paraxial_analysis(p)
     m = make_model("geometric", p, max_film_radius_mm=max(heights) + 1)
-    g = lens_geometry(p, par)
-    ref = pupil_irradiance(g, par, np.array(heights), samples=256, seed=1)
+    ref = brute_force_irradiance(p, par, np.array(heights))
     u = stratified(256, seed=2)
     for h, e in zip(heights, ref, strict=True):
         w = m.generate_rays(np.array([0.0, h]), u).weight
-        assert w.mean() == pytest.approx(e, rel=3e-3)
+        # 256 x 256 stratified samples: measured within 4.2e-4
+        assert w.mean() == pytest.approx(e, rel=1.5e-3)
         # rotational symmetry: the same film radius at another azimuth
         w2 = m.generate_rays(np.array([h * math.sin(2.0), h * math.cos(2.0)]), u).weight
         assert w2.mean() == pytest.approx(w.mean(), rel=1e-9)

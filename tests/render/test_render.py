@@ -19,7 +19,7 @@ from camval.sensor.exposure import ExposureSettings, FocalPlaneShutter, LeafShut
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
 from camval.targets.poses import Pose, load_poses
-from camval.trace.analysis import relative_illumination
+from tests.brute_force import brute_force_irradiance
 
 SMALL = SensorModel(width_px=320, height_px=240, pixel_pitch_um=80.0)
 
@@ -79,24 +79,37 @@ def test_fused_and_numpy_renders_agree():
         assert np.max(np.abs(a - b)) <= 1e-12 * np.max(b), kind
 
 
-def test_geometric_flat_field_matches_relative_illumination():
-    from camval.trace.analysis import pupil_irradiance
-    from camval.trace.tracer import lens_geometry
-
-    p = load_lens("dgauss.50mm")
+@pytest.mark.parametrize(
+    ("name", "heights_mm"),
+    [
+        ("dgauss.50mm", [0.0, 10.0, 19.0]),
+        ("wide.22mm", [0.0, 8.0, 15.0]),
+        ("fisheye.10mm", [0.0, 6.0, 12.0]),
+    ],
+)
+def test_geometric_flat_field_matches_the_brute_force_irradiance(name, heights_mm):
+    # one pixel of 0.25 mm at each height, rendered with many samples, against the
+    # directions counted on a grid (no exit-pupil bounds, no rear-plane weights)
+    p = load_lens(name)
     par = paraxial_analysis(p)
-    sensor = SensorModel(width_px=41, height_px=1, pixel_pitch_um=500.0)  # a row of pixels along x
+    pitch_mm = 0.25
+    half = round(max(heights_mm) / pitch_mm)
+    sensor = SensorModel(width_px=2 * half + 1, height_px=1, pixel_pitch_um=1000 * pitch_mm)
     m = make_model("geometric", p, max_film_radius_mm=sensor.half_diagonal_mm * 1.01)
     flat = load_target("flat_field")
-    e = film_irradiance(m, par, flat, None, sensor, spp=65536, seed=1)[0] / flat.radiance_W_m2_sr
-    h = (np.arange(41) - 20) * sensor.pixel_pitch_mm
-    ref = pupil_irradiance(lens_geometry(p, par), par, np.abs(h), samples=256, seed=2)
-    # a pixel of 0.5 mm, 65536 samples: Monte Carlo error about 0.2 %
-    assert np.max(np.abs(e / ref - 1)) < 6e-3
-    assert np.max(np.abs((e / e[20]) / (ref / ref[20]) - 1)) < 6e-3
-    # the same falloff as the relative-illumination analysis, which is the truth for RI
-    ri = relative_illumination(p, heights=3, max_height_mm=10.0, samples=256, seed=2)
-    assert np.allclose((e / e[20])[[20, 30, 40]], ri.relative_illumination, atol=8e-3)
+    cols = [half + round(h / pitch_mm) for h in heights_mm]
+    e = np.array(
+        [
+            film_irradiance(m, par, flat, None, sensor, spp=65536, seed=1, window_px=(c, 0, 1, 1))[
+                0, 0
+            ]
+            for c in cols
+        ]
+    )
+    ref = brute_force_irradiance(p, par, (np.array(cols) - half) * pitch_mm)
+    # measured within 5.3e-4 (65536 samples; the grid's own error is about 1e-4)
+    assert np.max(np.abs(e / flat.radiance_W_m2_sr / ref - 1)) < 2e-3
+    assert ref[-1] < 0.5 * ref[0]  # the heights reach well into the falloff
 
 
 def detect(img8, pattern):
@@ -198,13 +211,91 @@ def test_flat_field_noise_statistics():
     assert electrons.max() == pytest.approx(0.7 * sensor.full_well_e, rel=0.02)
 
 
-def test_shutters_and_flare():
+@pytest.mark.parametrize("signal_e", [0.0, 6.0, 40.0])
+def test_dark_and_low_signal_frames_read_noise_about_the_black_level(signal_e):
+    # a real sensor keeps its read noise about the black level: a dark frame's mean
+    # is the black level and its variance read noise plus quantisation; clipping
+    # at 0 e- before the black level is added would lift the mean by 0.4 sigma
+    sensor = SensorModel(
+        width_px=200, height_px=200, pixel_pitch_um=20.0, read_noise_e=12.0, gain_e_per_dn=1.5
+    )
+    settings = ExposureSettings(exposure_time_s=0.01)
+    _, per_unit = expose(np.ones((200, 200)), sensor, settings, tau=1.0, wavelength_nm=550.0)
+    e = np.full((200, 200), signal_e / per_unit[0, 0])  # irradiance for signal_e electrons
+    dn, electrons = expose(
+        e, sensor, settings, tau=1.0, wavelength_nm=550.0, rng=np.random.default_rng(3)
+    )
+    assert electrons.mean() == pytest.approx(signal_e, abs=1e-9)
+    g, black = sensor.gain_e_per_dn, sensor.black_level_dn
+    mean = black + signal_e / g
+    var = (signal_e + sensor.read_noise_e**2) / g**2 + 1 / 12
+    n = dn.size
+    d = dn.astype(float)
+    assert abs(d.mean() - mean) < 4 * math.sqrt(var / n)  # 0.16 DN; the bug: 3.2 DN at 0 e-
+    assert d.var() == pytest.approx(var, rel=4 * math.sqrt(2 / n))  # 2.8 %
+    if signal_e == 0.0:
+        # dark pixels read below black: P(x < black - 0.5 DN) = P(z < -1/16) = 47.5 %
+        assert np.mean(d < black) == pytest.approx(0.4751, abs=0.01)
+
+
+def test_the_adc_clips_below_zero_and_above_the_white_level():
+    # with no black level the ADC itself clips the dark frame's negative half at 0 DN
+    sensor = SensorModel(width_px=100, height_px=100, read_noise_e=6.0, black_level_dn=0.0)
+    settings = ExposureSettings(exposure_time_s=0.01)
+    dn, _ = expose(
+        np.zeros((100, 100)),
+        sensor,
+        settings,
+        tau=1.0,
+        wavelength_nm=550.0,
+        rng=np.random.default_rng(1),
+    )
+    # 3 DN of read noise; rounding to 0 below +0.5 DN: P(z < 1/6) = 56.6 % of pixels at 0
+    assert np.mean(dn == 0) == pytest.approx(0.5662, abs=0.02)
+    # a 12-bit ADC saturates before the full well: everything above reads the white level
+    small = SensorModel(width_px=100, height_px=100, bit_depth=12, full_well_e=100_000.0)
+    _, unit = expose(np.ones((100, 100)), small, settings, tau=1.0, wavelength_nm=550.0)
+    bright = np.full((100, 100), 20_000.0 / unit[0, 0])  # 20000 e- = 10000 DN > 4095
+    dn, _ = expose(
+        bright, small, settings, tau=1.0, wavelength_nm=550.0, rng=np.random.default_rng(2)
+    )
+    assert np.all(dn == small.white_level_dn)
+
+
+def test_leaf_shutter_efficiency_from_its_opening_curve():
+    # the stop's open fraction over time, integrated: it ramps up while the blades
+    # cross the stop (a stop of diameter fraction s in s of their travel), stays
+    # open, ramps down; the rated time counts from half open to half closed
+    leaf = LeafShutter(opening_s=0.002, open_s=0.01, closing_s=0.003)
+    rated = 0.01 + 0.002 / 2 + 0.003 / 2
+    etas = []
+    for s in (1.0, 0.5, 0.25):
+        t1, t3 = 0.002 * s, 0.003 * s
+        total = rated + t1 / 2 + t3 / 2
+        t = np.linspace(0.0, total, 2_000_001)
+        opened = np.clip(t / t1, 0, 1) * np.clip((total - t) / t3, 0, 1)
+        exposure_s = np.trapezoid(opened, t)
+        assert exposure_s == pytest.approx(rated, rel=1e-9)
+        assert leaf.total_s(s) == pytest.approx(total, rel=1e-12)
+        assert leaf.efficiency(s) == pytest.approx(exposure_s / total, rel=1e-9)
+        etas.append(leaf.efficiency(s))
+        # and the exposure integrates that curve: the same electrons as an ideal
+        # shutter open for the integrated time
+        sensor = SensorModel(width_px=4, height_px=4)
+        e = np.full((4, 4), 1e-3)
+        _, with_leaf = expose(
+            e, sensor, ExposureSettings(shutter=leaf), tau=1.0, wavelength_nm=550.0, stop_fraction=s
+        )
+        _, ideal = expose(
+            e, sensor, ExposureSettings(exposure_time_s=exposure_s), tau=1.0, wavelength_nm=550.0
+        )
+        assert np.allclose(with_leaf, ideal, rtol=1e-9)
+    assert etas[0] < etas[1] < etas[2]  # a small stop is uncovered sooner
+
+
+def test_focal_plane_shutter_and_flare():
     sensor = SensorModel(width_px=4, height_px=100)
     e = np.full((100, 4), 1e-3)
-    leaf = LeafShutter(opening_s=0.002, open_s=0.01, closing_s=0.002)
-    t1, t2, t3 = leaf.times(1.0)
-    assert leaf.efficiency(1.0) == pytest.approx((t1 / 2 + t2 + t3 / 2) / (t1 + t2 + t3))
-    assert leaf.efficiency(0.25) > leaf.efficiency(1.0)  # a small stop is uncovered sooner
     fp = ExposureSettings(shutter=FocalPlaneShutter(0.01, 0.003, 0.004))
     _, el = expose(e, sensor, fp, tau=1.0, wavelength_nm=550.0)
     assert el[-1, 0] > el[0, 0]  # the slower second curtain exposes the bottom longer
@@ -217,7 +308,8 @@ def test_shutters_and_flare():
 
 
 def test_dng_round_trip_through_rawpy(tmp_path):
-    rawpy = pytest.importorskip("rawpy")
+    import rawpy
+
     p = load_lens("dgauss.50mm")
     sensor = SensorModel(
         width_px=160,
@@ -348,6 +440,39 @@ def test_cli_render(tmp_path, capsys):
     assert "--bayer" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("backend", ["numpy", "torch"])
+def test_fresnel_through_a_plate_at_brewsters_angle_and_beyond(backend):
+    # a plate of n = 1.5 in air: at Brewster's angle tan(theta) = n the p wave passes
+    # whole and R_s = ((n^2 - 1) / (n^2 + 1))^2 at both faces (inside, the ray meets
+    # the second face at its own Brewster angle); at other angles the sine and
+    # tangent forms of Fresnel's equations, not the cosine form the tracer uses
+    from camval.trace.tracer import lens_geometry, trace_rays
+    from tests.conftest import make_lens
+
+    n = 1.5
+    g = lens_geometry(
+        make_lens([(math.inf, 10.0, n, 40.0), (math.inf, 5.0, 1.0, 40.0)], stop_semi=40.0)
+    )
+    brewster = math.atan(n)
+    angles = np.array([brewster, math.radians(10.0), math.radians(40.0), math.radians(75.0)])
+    d = np.stack([np.sin(angles), np.zeros_like(angles), np.cos(angles)], -1)
+    o = np.tile([0.0, 0.0, -1.0], (len(angles), 1))
+    if backend == "torch":
+        import torch
+
+        o, d = torch.from_numpy(o), torch.from_numpy(d)
+    r = trace_rays(g, o, d, wavelength_nm=550.0, fresnel=True)
+    t = np.asarray(r.transmittance)
+    rs_brewster = ((n**2 - 1) / (n**2 + 1)) ** 2
+    assert t[0] == pytest.approx((1 - rs_brewster / 2) ** 2, rel=1e-12)
+    ti = angles[1:]
+    tt = np.arcsin(np.sin(ti) / n)
+    rs = np.sin(ti - tt) ** 2 / np.sin(ti + tt) ** 2
+    rp = np.tan(ti - tt) ** 2 / np.tan(ti + tt) ** 2
+    assert np.allclose(t[1:], (1 - (rs + rp) / 2) ** 2, rtol=1e-12)
+    assert np.all(np.asarray(r.alive))
+
+
 def test_fresnel_per_ray():
     from camval.sensor.exposure import fresnel_normal_transmittance
     from camval.trace.pupil import rear_plane_rays
@@ -362,9 +487,9 @@ def test_fresnel_per_ray():
     t0 = fresnel_normal_transmittance(p, par.wavelength_nm)
     assert r.alive.all()
     assert np.allclose(r.transmittance, t0, rtol=2e-4)
-    # closed form: the glass-air surfaces of the double-Gauss, uncoated
+    # normal incidence written another way: 4 n1 n2 / (n1 + n2)^2 per interface
     n = p.indices(par.wavelength_nm)
-    closed = np.prod([1 - ((a - b) / (a + b)) ** 2 for a, b in itertools.pairwise(n)])
+    closed = np.prod([4 * a * b / (a + b) ** 2 for a, b in itertools.pairwise(n)])
     assert t0 == pytest.approx(closed, rel=1e-12)
     assert 0.55 < t0 < 0.65  # 8 surfaces at about 94 % each
     # off axis the angles grow and the loss with them; fused and numpy renders agree
@@ -389,7 +514,6 @@ def test_fresnel_per_ray():
     ["checkerboard_9x6_20mm", "charuco_6x8_20mm", "circles_4x11_asym", "flat_field_black_patch"],
 )
 def test_torch_device_render_matches_numpy(target_name):
-    pytest.importorskip("torch")
     p = load_lens("dgauss.50mm")
     par = paraxial_analysis(p, f_number=4.0, focus_mm=900.0)
     target = load_target(target_name)
