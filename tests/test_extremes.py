@@ -124,16 +124,32 @@ def test_a_scaled_scene_renders_the_same_image():
     assert np.max(np.abs(images[0] - images[1])) < 1e-6
 
 
+@pytest.mark.parametrize("name", ["dgauss.50mm", "telephoto.250mm", "fisheye.10mm", "singlet.bk7"])
+def test_exactly_one_to_one_is_never_refused_by_rounding(name):
+    # (4f + HH') - HH' rounds below 4f for some scales (29 of 300 scaled lenses
+    # were refused before): the nearest distance the error names must focus
+    from camval.optics.approx import thick_lens
+
+    for k in range(50):
+        p = load_lens(name).scaled(0.1 * 1.09**k)
+        par = paraxial_analysis(p)
+        one_to_one = 4 * par.efl_mm + (par.rear_principal_z_mm - par.front_principal_z_mm)
+        near = paraxial_analysis(p, focus_mm=one_to_one)
+        assert near.magnification == pytest.approx(-1.0, abs=1e-6)
+        thick_lens(near)
+        with pytest.raises(FocusError, match="closer"):
+            paraxial_analysis(p, focus_mm=one_to_one * (1 - 1e-9))
+
+
 @pytest.mark.parametrize("name", ["dgauss.50mm", "telephoto.250mm"])
 def test_focus_from_infinity_to_one_to_one(name):
     p = load_lens(name)
-    near = paraxial_analysis(p).efl_mm * 4.0  # object to image distance at 1:1 is 4 f (thin lens)
+    base = paraxial_analysis(p)
+    # 1:1: object 2f before H, image 2f behind H', so 4f + HH' from the image plane
+    one_to_one = 4.0 * base.efl_mm + base.rear_principal_z_mm - base.front_principal_z_mm
     sensor = SensorModel(width_px=32, height_px=24, pixel_pitch_um=500.0)
-    for focus in (math.inf, 20 * near, 2 * near):
-        try:
-            par = paraxial_analysis(p, f_number=8.0, focus_mm=focus)
-        except FocusError:
-            continue
+    for focus in (math.inf, 20 * one_to_one, one_to_one):
+        par = paraxial_analysis(p, f_number=8.0, focus_mm=focus)
         m = make_model(
             "geometric",
             p,
@@ -143,20 +159,27 @@ def test_focus_from_infinity_to_one_to_one(name):
         )
         e = film_irradiance(m, par, FLAT, None, sensor, spp=4, seed=0)
         assert np.all(np.isfinite(e)) and e.max() > 0
-        if not math.isinf(focus):
-            # an axial point on the focused plane images on the axis
-            obj = np.array([[0.0, 0.0, par.object_z_mm]])
-            _, centroid, found = image_points(m, obj)
-            assert found[0] and np.allclose(centroid, 0.0, atol=1e-9)
-    # closer than 1:1 is a clear error
-    with pytest.raises(FocusError, match="closer than the lens can focus"):
-        paraxial_analysis(p, focus_mm=0.5 * near)
+        if math.isinf(focus):
+            continue
+        # an axial point on the focused plane images on the axis, and a point 1 mm
+        # off it, by its real chief ray, at the magnification (distortion there is
+        # below 3e-5; an image plane 0.01 mm off moves it by ~1e-4 at 1:1)
+        obj = np.array([[0.0, 0.0, par.object_z_mm], [0.0, 1.0, par.object_z_mm]])
+        chief, centroid, found = image_points(m, obj)
+        assert found.all() and np.allclose(centroid[0], 0.0, atol=1e-9)
+        assert chief[1, 1] == pytest.approx(par.magnification, rel=1e-4)
+    # the traced magnification at 1:1, not only the paraxial figure
+    assert chief[1, 1] == pytest.approx(-1.0, abs=1e-4)
+    # closer than 1:1 is a clear error, also just inside the HH' margin
+    for focus in (0.999 * one_to_one, 0.5 * one_to_one):
+        with pytest.raises(FocusError, match="closer than the lens can focus"):
+            paraxial_analysis(p, focus_mm=focus)
 
 
 @pytest.mark.parametrize("kind", ["pinhole", "mapped", "geometric"])
 def test_float32_render_error_bound(kind):
-    torch = pytest.importorskip("torch")
-    del torch
+    import torch  # noqa: F401  (a required test dependency: the float32 render runs on it)
+
     p = load_lens("dgauss.50mm")
     par = paraxial_analysis(p, f_number=4.0)
     sensor = SensorModel(width_px=48, height_px=36, pixel_pitch_um=530.0)

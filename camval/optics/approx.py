@@ -83,12 +83,13 @@ def _make(par: ParaxialData, hh_mm: float) -> ThickLens:
         b = f
     else:
         span = par.focus_mm - hh_mm
-        if span < 4 * f:
+        # (4f + HH') - HH' may round below 4f: exact 1:1 is allowed to 1e-12
+        if span < 4 * f * (1.0 - 1e-12):
             raise FocusError(
                 f"{par.name}: focus {par.focus_mm:g} mm is closer than the approximation can "
                 f"focus (minimum {4 * f + hh_mm:.4g} mm)"
             )
-        b = 0.5 * (span - math.sqrt(span * span - 4 * f * span))
+        b = 0.5 * (span - math.sqrt(max(span * span - 4 * f * span, 0.0)))
     return ThickLens(
         efl_mm=f,
         hh_mm=hh_mm,

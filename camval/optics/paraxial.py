@@ -352,12 +352,13 @@ def paraxial_analysis(
         a_dist, b_dist, m = math.inf, efl, 0.0
     else:
         span = focus - hh
-        if span < 4.0 * efl:
+        # (4f + HH') - HH' may round below 4f: exact 1:1 is allowed to 1e-12
+        if span < 4.0 * efl * (1.0 - 1e-12):
             raise FocusError(
                 f"{p.name}: focus {focus:g} mm is closer than the lens can focus; the "
                 f"nearest object-to-image distance is {4 * efl + hh:.4g} mm (1:1)"
             )
-        b_dist = 0.5 * (span - math.sqrt(span * span - 4.0 * efl * span))
+        b_dist = 0.5 * (span - math.sqrt(max(span * span - 4.0 * efl * span, 0.0)))
         a_dist = span - b_dist
         m = -b_dist / a_dist
     z_image = z_rear_principal + b_dist

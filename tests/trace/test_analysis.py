@@ -17,6 +17,7 @@ from camval.trace.analysis import (
     relative_illumination,
 )
 from camval.trace.tracer import lens_geometry, trace_rays
+from tests.brute_force import brute_force_irradiance
 from tests.conftest import DATA
 
 REF = json.loads((DATA / "reference_distortion.json").read_text())
@@ -26,9 +27,10 @@ def test_double_gauss_distortion_against_optiland():
     field = np.array(REF["field_deg"])
     ref = np.array(REF["distortion_pct"]["iterative"])  # Optiland, chief ray aimed at the real stop
     c = distortion_curve(load_lens("dgauss.50mm"), field_deg=field)
-    assert np.max(np.abs(c.distortion_pct[1:] - ref[1:])) < 1e-3
+    # measured agreement 6.0e-11 pp (at 13°); 1e-7 pp leaves room for the solvers'
+    # convergence and still sees a paraxial aim from 2° on (5.7e-7 pp there)
+    assert np.max(np.abs(c.distortion_pct[1:] - ref[1:])) < 1e-7
     at20 = c.distortion_pct[field == 20.0][0]
-    assert abs(at20 - ref[field == 20.0][0]) < 1e-3
     # aiming at the paraxial pupil instead would be off by more than the tolerance
     paraxial_aim = np.array(REF["distortion_pct"]["paraxial"])
     assert abs(at20 - paraxial_aim[field == 20.0][0]) > 3e-3
@@ -50,27 +52,12 @@ def test_entrance_pupil_moves_with_field():
     assert c.entrance_pupil_z_mm[-1] < c.entrance_pupil_z_mm[0] - 1.0  # moves forward
 
 
-def brute_force_irradiance(g, par, h, n=700):
-    """E/L on a dense regular grid over the whole rear element (no bounds, no jitter)."""
-    z_film, z_rear = par.image_plane_z_mm, g.vertex_z_mm[-1]
-    dz = z_film - z_rear
-    a = g.semi_diameter_mm[-1] * 1.05
-    u = (np.arange(n) + 0.5) / n * 2 * a - a
-    px, py = np.meshgrid(u, u)
-    o = np.broadcast_to(np.array([0.0, h, z_film]), (*px.shape, 3))
-    d = np.stack([px, py - h, np.full_like(px, -dz)], -1)
-    d /= np.linalg.norm(d, axis=-1, keepdims=True)
-    r = trace_rays(g, o, d, wavelength_nm=par.wavelength_nm, toward="scene")
-    return (2 * a) ** 2 * np.mean(np.where(r.alive, d[..., 2] ** 4, 0.0)) / dz**2
-
-
 @pytest.mark.parametrize("f_number", [None, 4.0])
 def test_relative_illumination_against_brute_force_grid(f_number):
     p = load_lens("dgauss.50mm")
     ri = relative_illumination(p, heights=5, f_number=f_number, samples=256)
     par = paraxial_analysis(p, f_number=f_number)
-    g = lens_geometry(p, par)
-    brute = np.array([brute_force_irradiance(g, par, h, n=800) for h in ri.image_height_mm])
+    brute = brute_force_irradiance(p, par, ri.image_height_mm)
     # the issue's figure: within 0.2 % of an independent pupil integration
     assert np.max(np.abs(ri.relative_illumination / (brute / brute[0]) - 1)) < 2e-3
     # on the axis, E/L = pi/4 / N_w^2 approximately (exact for an aplanatic lens)

@@ -12,6 +12,7 @@ from camval.optics.paraxial import paraxial_analysis
 from camval.render.views import board_poses, focus_for_distance
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
+from camval.trace.analysis import distortion_curve
 from camval.trace.chief import chief_rays_through_points
 from camval.trace.mapping import lens_truth, needs_angle_model, non_centrality
 from camval.trace.tracer import lens_geometry
@@ -19,18 +20,31 @@ from camval.trace.tracer import lens_geometry
 SENSOR = SensorModel()
 
 
-@pytest.mark.parametrize("name", ["dgauss.50mm", "fisheye.10mm"])
-def test_far_points_give_the_infinity_mapping(name):
+@pytest.mark.parametrize(("name", "rel"), [("dgauss.50mm", 0.01), ("fisheye.10mm", 0.2)])
+def test_far_points_give_the_infinity_mapping(name, rel):
     p = load_lens(name)
     par = paraxial_analysis(p, f_number=8.0)
     at_infinity = lens_truth(p, par, SENSOR)
-    far = lens_truth(p, par, SENSOR, object_distance_mm=1e6)
+    distance = 1e6
+    far = lens_truth(p, par, SENSOR, object_distance_mm=distance)
     n = min(len(far.height_px), len(at_infinity.height_px))
     assert n > 100
-    # the entrance pupil's movement shifts images by about f Δ sin θ / D
-    bound = at_infinity.f_eq_px * at_infinity.entrance_pupil_shift_mm / 1e6
-    diff = np.max(np.abs(far.height_px[:n] - at_infinity.height_px[:n]))
-    assert 0.05 * bound < diff < 1.5 * bound
+    # parallax of the moving pupil: the chief ray from a point at D and field θ
+    # crosses the axis Δ(θ) behind the paraxial pupil, so it arrives Δ sin θ / D
+    # flatter and lands h'(θ) Δ sin θ / D lower (Δ from the infinity chief rays)
+    theta = at_infinity.field_rad[:n]
+    c = distortion_curve(
+        p, field_deg=np.degrees(theta), focus_mm=par.focus_mm, wavelength_nm=par.wavelength_nm
+    )
+    shift = c.entrance_pupil_z_mm - c.entrance_pupil_z_mm[0]
+    slope = np.gradient(at_infinity.height_px[:n], theta, edge_order=2)
+    expected = -slope * shift * np.sin(theta) / distance
+    diff = far.height_px[:n] - at_infinity.height_px[:n]
+    # measured: the effect peaks at 3.2e-3 px (double-Gauss) and 1.6e-3 px (fisheye);
+    # the first-order law holds to 0.09 % and 7 % of that (the fisheye's residual,
+    # 1e-4 px, is the tracer's rounding for rays started 1e6 mm away). A distance
+    # off by 2x, a 1/D² law or a flipped pupil shift misses by 50 % or more.
+    assert np.max(np.abs(diff - expected)) < rel * np.max(np.abs(expected))
 
 
 def test_points_on_the_focused_plane_match_the_plane_mapping_near_the_axis():

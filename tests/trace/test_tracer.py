@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -200,7 +201,6 @@ def test_no_nan_and_unit_directions(x, y, ax, ay, name, toward):
 
 
 def test_numpy_against_torch_and_float32():
-    torch = pytest.importorskip("torch")
     _, par, g = geom("dgauss.50mm")
     rng = np.random.default_rng(3)
     n = 5000
@@ -215,10 +215,16 @@ def test_numpy_against_torch_and_float32():
     assert isinstance(t64.origin, torch.Tensor) and t64.origin.dtype == torch.float64
     assert np.array_equal(t64.alive.numpy(), ref.alive)
     ok = ref.alive
-    # torch's vectorised float64 kernels may round an operation one ulp differently
-    # from numpy (it depends on memory alignment); through 11 surfaces that reached
-    # 2.8e-11 mm in 1 of 10 runs of this test, usually 0. Parity bound: 1e-10 mm.
+    # measured 1.4e-14 mm in 72 runs (numpy float64 is within 2.3e-14 mm of a
+    # long-double trace); an earlier session saw 2.8e-11 mm once in 10 runs (torch's
+    # vectorised kernels may contract a multiply-add where numpy rounds twice, and a
+    # near-grazing intersection amplifies it), so the bound stays 1e-10 mm
     assert np.max(np.abs(t64.origin.numpy()[ok] - ref.origin[ok])) < 1e-10
+    # float32: each of the 11 surfaces rounds positions to eps32 of the lens scale
+    # (the image plane, 68 mm from the first vertex) and directions to eps32, which
+    # the rest of the path turns into eps32 x scale; at worst they add up (8.9e-5 mm).
+    # Measured: 1.65e-5 mm (torch), 1.51e-5 mm (numpy)
+    bound = len(g.vertex_z_mm) * float(np.finfo(np.float32).eps) * par.image_plane_z_mm
     t32 = trace_rays(
         g,
         torch.from_numpy(o).float(),
@@ -226,11 +232,7 @@ def test_numpy_against_torch_and_float32():
         wavelength_nm=LAM,
         to_z_mm=par.image_plane_z_mm,
     )
-    assert t32.origin.dtype == torch.float32
-    both = ok & t32.alive.numpy()
-    assert both.sum() > 0.99 * ok.sum()
-    # float32 bound on the double-Gauss image plane: stated in the README (2e-4 mm)
-    assert np.max(np.abs(t32.origin.numpy()[both] - ref.origin[both])) < 2e-4
+    assert isinstance(t32.origin, torch.Tensor) and t32.origin.dtype == torch.float32
     n32 = trace_rays(
         g,
         o.astype(np.float32),
@@ -239,6 +241,11 @@ def test_numpy_against_torch_and_float32():
         to_z_mm=par.image_plane_z_mm,
     )
     assert n32.origin.dtype == np.float32
+    for f32 in (t32, n32):
+        origin, alive = np.asarray(f32.origin), np.asarray(f32.alive)
+        both = ok & alive
+        assert both.sum() > 0.99 * ok.sum()
+        assert np.max(np.abs(origin[both] - ref.origin[both])) < bound
 
 
 @pytest.mark.parametrize("name", ["dgauss.50mm", "fisheye.10mm", "telephoto.250mm"])
