@@ -7,8 +7,8 @@ and the renderer sums their images with the nodes' weights (each node rendered
 with its share of the samples per pixel, so the cost is that of one geometric
 render plus a bounds table per node).
 
-The default spectrum is the photopic luminous efficiency V(λ) (a Gaussian fit to
-the CIE 1924 curve) over five nodes from 470 to 650 nm: what a monochrome sensor
+The default spectrum is the photopic luminous efficiency V(λ) (the CIE 1924
+table, interpolated linearly) over five nodes from 470 to 650 nm: what a monochrome sensor
 behind a luminance filter, or the green-weighted luminance of a colour one, sees.
 """
 
@@ -29,10 +29,31 @@ __all__ = ["DEFAULT_WAVELENGTHS_NM", "SpectralModel", "photopic_weight", "spectr
 DEFAULT_WAVELENGTHS_NM = (470.0, 515.0, 560.0, 605.0, 650.0)
 
 
+# CIE 1924 photopic luminous efficiency V(λ) (identical to the CIE 1931 ȳ): every
+# 10 nm from 380 to 780 nm, and every 5 nm from 470 to 650 nm where the nodes lie
+_V_TABLE_NM = np.concatenate(
+    [np.arange(380.0, 470.0, 10.0), np.arange(470.0, 650.0, 5.0), np.arange(650.0, 781.0, 10.0)]
+)
+_V_TABLE = np.array(
+    [
+        *(0.000039, 0.00012, 0.000396, 0.00121, 0.004, 0.0116, 0.023, 0.038, 0.06),
+        *(0.09098, 0.1126, 0.13902, 0.1693, 0.20802, 0.2586, 0.323, 0.4073, 0.503, 0.6082),
+        *(0.71, 0.7932, 0.862, 0.91485, 0.954, 0.9803, 0.99495, 1.0, 0.995, 0.9786, 0.952),
+        *(0.9154, 0.87, 0.8163, 0.757, 0.6949, 0.631, 0.5668, 0.503, 0.4412, 0.381, 0.321),
+        *(0.265, 0.217, 0.175, 0.1382),
+        *(0.107, 0.061, 0.032, 0.017, 0.00821, 0.004102, 0.002091, 0.001047, 0.00052),
+        *(0.000249, 0.00012, 0.00006, 0.00003, 0.000015),
+    ]
+)
+
+
 def photopic_weight(wavelength_nm: np.ndarray) -> np.ndarray:
-    """Return V(λ), Gaussian fit to the CIE 1924 photopic curve (peak 1 near 559 nm)."""
-    lam_um = np.asarray(wavelength_nm, dtype=float) / 1000.0
-    return 1.019 * np.exp(-285.4 * (lam_um - 0.559) ** 2)
+    """Return V(λ), the CIE 1924 photopic table interpolated linearly (1 at 555 nm).
+
+    Zero outside 380-780 nm.
+    """
+    lam = np.asarray(wavelength_nm, dtype=float)
+    return np.interp(lam, _V_TABLE_NM, _V_TABLE, left=0.0, right=0.0)
 
 
 @dataclass(frozen=True)

@@ -4,10 +4,10 @@ Each pixel is replaced by the mean of the pinhole image over a disk of its own
 circle of confusion (a gather: for the planar targets camval renders there is no
 occlusion to get wrong). The disk radii are quantised to levels half a pixel
 apart; each level is one convolution of the whole image, and each pixel takes the
-linear blend of the two levels around its radius. Blending two levels matches the
-exact disk of the radius between them to 0.2 % of an edge's contrast (measured at
-1.1, 2.4 and 4.6 px: no better with levels a quarter pixel apart, which cost twice
-as much).
+linear blend of the two levels around its radius. Blending two levels matches
+this module's (8x supersampled) disk of the radius between them to 0.2 % of an
+edge's contrast, and an exact-area disk to 0.29 % (measured at 1.1, 2.4 and
+4.6 px: no better with levels a quarter pixel apart, which cost twice as much).
 """
 
 from __future__ import annotations

@@ -83,9 +83,19 @@ def test_auto_raises_the_samples_where_the_sampling_noise_needs_them():
     assert choice.model in ("geometric", "spectral") and choice.spp > 4, choice.reason
     assert f"{choice.spp} spp, not 4" in choice.reason
     reference = corners(p, par, poses, "spectral", 128)
-    at_4 = np.hypot(*(corners(p, par, poses, choice.model, 4) - reference).T)
+    # one render's worst corner is a noisy statistic (seeds 1-4: 1.52, 0.99, 1.42,
+    # 1.70 px): hold the mean over four seeds to the tolerance (1.41 px; seeds 5-8:
+    # 1.69), and show the scatter alone, without the reference, exceeds it (1.42 px)
+    runs = np.stack([corners(p, par, poses, choice.model, 4, seed=s) for s in range(1, 5)])
+    worst = np.hypot(*np.moveaxis(runs - reference, -1, 0)).max(axis=1)
+    assert worst.mean() > 1.0
+    # each render's worst distance from the seeds' mean, the mean's own noise put back
+    # (deviations from a mean of n scatter √((n-1)/n) times less)
+    scatter = np.hypot(*np.moveaxis(runs - runs.mean(axis=0), -1, 0)).max(axis=1)
+    assert scatter.mean() * np.sqrt(len(runs) / (len(runs) - 1)) > 1.0
+    # at the samples chosen the corners meet it (0.54 px; seeds 2-4: 0.57, 0.51, 0.52)
     chosen = np.hypot(*(corners(p, par, poses, choice.model, choice.spp) - reference).T)
-    assert at_4.max() > 1.0 >= chosen.max()
+    assert chosen.max() <= 1.0
 
 
 def test_piloted_noise_matches_the_scatter_of_whole_renders():
@@ -142,7 +152,39 @@ def test_the_truth_held_to_decides_which_trace_carries_the_colour():
     for truth in ("spectral", "geometric"):
         c = choose_model(p, par, SENSOR, pts, tolerance_px=1.0, truth=truth)
         colour[truth] = {q.model: q.position_px for q in c.predictions}
+    # (by definition: the truth's own trace errs by nothing)
     assert colour["spectral"]["spectral"] == 0.0 == colour["geometric"]["geometric"]
-    assert colour["spectral"]["geometric"] == colour["geometric"]["spectral"] > 0.2
+    # independent: real chief rays of the scene points' fields (as the paraxial entrance
+    # pupil sees them, the object on the focused plane) traced at the spectral nodes
+    # to the reference image plane; their V(λ)-weighted mean height (the CIE 1924
+    # table at the nodes, not camval's fit) less the reference wavelength's, the
+    # largest over the points, px
+    from camval.models.spectral import DEFAULT_WAVELENGTHS_NM
+    from camval.render.frames import lens_from_cam
+    from camval.trace.chief import trace_chief_rays
+    from camval.trace.tracer import lens_geometry
+
+    lens = lens_from_cam(pts, par.entrance_pupil_z_mm)
+    theta = np.arctan2(np.hypot(lens[:, 0], lens[:, 1]), par.entrance_pupil_z_mm - lens[:, 2])
+    g = lens_geometry(p, par)
+
+    def chief_height(lam):
+        return trace_chief_rays(g, par, theta, wavelength_nm=lam).image_height_mm
+
+    assert DEFAULT_WAVELENGTHS_NM == (470.0, 515.0, 560.0, 605.0, 650.0)
+    v = np.array([0.09098, 0.60820, 0.99500, 0.56680, 0.10700])  # CIE V(λ) at the nodes
+    nodes = zip(v / v.sum(), DEFAULT_WAVELENGTHS_NM, strict=True)
+    lateral = sum(w * chief_height(lam) for w, lam in nodes) - chief_height(par.wavelength_nm)
+    assert np.isfinite(lateral).all()
+    expected = np.max(np.abs(lateral)) / SENSOR.pixel_pitch_mm
+    assert expected > 0.3  # 0.341 px
+    # auto: 0.346 px from PSF centroids with camval's V(λ) fit (0.350 px from these
+    # chief rays with it); reversed weights would give 0.324
+    assert colour["spectral"]["geometric"] == pytest.approx(expected, rel=0.03)
+    assert colour["geometric"]["spectral"] == pytest.approx(expected, rel=0.03)
+    # changing the truth moves every rung's targets by the lateral colour, no more
+    for rung in ("pinhole", "thin", "thick", "mapped"):
+        moved = abs(colour["spectral"][rung] - colour["geometric"][rung])
+        assert moved <= colour["spectral"]["geometric"] + 1e-9
     with pytest.raises(CamvalError, match="truth"):
         choose_model(p, par, SENSOR, pts, tolerance_px=1.0, truth="mono")
