@@ -38,6 +38,35 @@ def synthetic(K, dist, *, n=15, noise=0.1, seed=0, fisheye=False, poses=None):
 
 
 K_TRUE = np.array([[2600.0, 0, 640.2], [0, 2600.0, 479.6], [0, 0, 1]])
+TRUE_INTRINSICS = {"fx": 2600.0, "fy": 2600.0, "cx": 640.2, "cy": 479.6}
+FISHEYE_K = np.array([[500.0, 0, 639.5], [0, 500.0, 479.5], [0, 0, 1]])
+FISHEYE_DIST = np.array([0.05, -0.01, 0.002, -0.0005])
+
+# A std is held to the scatter of its estimate over seeds, not to one draw. With a right
+# std each z-score is N(0, 1) and the RMS of N of them is sqrt(chi2_N / N): for N = 20 it
+# falls below 0.6 with probability 0.4 % and above 1.6 with 0.015 %, while a std off by 2x
+# moves it to 0.5 or 2 (and the pooled RMS, over 4 parameters, varies less).
+N_SEEDS = 20
+Z_WINDOW = (0.6, 1.6)
+
+
+def z_rms(z):
+    return float(np.sqrt(np.mean(np.square(z))))
+
+
+def z_scale(z):
+    """Scale of z-scores from their median |z| (1 for N(0, 1)), blind to a few outliers."""
+    return float(np.median(np.abs(z)) / 0.6745)
+
+
+def in_window(x):
+    return Z_WINDOW[0] < x < Z_WINDOW[1]
+
+
+def fisheye_poses():
+    return generate_poses(
+        BOARD, count=15, distance_mm=300, f_eq_mm=10, sensor_size_mm=(25.6, 19.2), seed=1
+    )
 
 
 @pytest.mark.parametrize(
@@ -52,18 +81,15 @@ K_TRUE = np.array([[2600.0, 0, 640.2], [0, 2600.0, 479.6], [0, 0, 1]])
     ],
 )
 def test_recovers_known_model_within_reported_std(model, dist):
-    dets = synthetic(K_TRUE, dist)
-    r = calibrate_opencv(dets, BOARD.corners_mm, SIZE, camera_model=model)
+    # each seed draws its own poses and noise (projected points, not renders)
+    fits = [
+        calibrate_opencv(
+            synthetic(K_TRUE, dist, seed=s), BOARD.corners_mm, SIZE, camera_model=model
+        )
+        for s in range(N_SEEDS)
+    ]
+    r = fits[0]
     assert r.rms_px == pytest.approx(0.1 * np.sqrt(2), rel=0.15)
-    checked = (("fx", 2600.0), ("fy", 2600.0), ("cx", 640.2), ("cy", 479.6))
-    if model == "thinprism12":
-        # the prism terms trade with the principal point, and OpenCV's standard
-        # deviations of cx, cy do not show it: over 8 seeds their z-scores had an RMS
-        # of 10 (cx) while fx, fy stayed near 1.5. Only fx, fy are held to their std.
-        checked = checked[:2]
-    for name, true in checked:
-        z = (getattr(r, name) - true) / r.std[name]
-        assert abs(z) < 4, (name, z)
     # compare models by their projections, not coefficients: the fitted camera (with
     # its own poses) against the noise-free true projections of the corners
     clean = synthetic(K_TRUE, dist, noise=0.0)
@@ -73,20 +99,77 @@ def test_recovers_known_model_within_reported_std(model, dist):
         err.append(proj.reshape(-1, 2) - d.corners_px)
     assert np.sqrt(np.mean(np.sum(np.concatenate(err) ** 2, axis=-1))) < 0.05
 
+    z = {
+        name: np.array([(getattr(f, name) - true) / f.std[name] for f in fits])
+        for name, true in TRUE_INTRINSICS.items()
+    }
+    rms = {name: z_rms(v) for name, v in z.items()}
+    scale = {name: z_scale(v) for name, v in z.items()}
+    report = f"{model}: z RMS {rms}, median-based scale {scale}"
+    if model == "pinhole5":
+        # identifiable: the std describes the scatter (seeds 0-19: 1.27 1.23 1.19 0.85)
+        assert all(in_window(v) for v in rms.values()), report
+        assert in_window(z_rms(list(z.values()))), report
+    elif model == "rational8":
+        # k4-k6 are not identifiable from these views (fits put them at +-1e3). On most
+        # seeds the std is right (median-based scale 1.15 1.28 1.08 1.20), but on some
+        # it collapses: OpenCV's std is the SVD pseudo-inverse of the unscaled JtJ, whose
+        # condition number at such fits is 1e20-1e23, and the pseudo-inverse drops the
+        # weak directions (seed 64: fx 0.12 px where an SVD of the column-scaled J gives
+        # 1.43); cx, cy are also stiff in the linearisation at those k4-k6 (seed 11: 0.05,
+        # 0.03 px reported, 0.25, 0.34 exact, 2.9, 2.0 px at the truth; z -15, -36).
+        # Over 100 seeds 6 % collapse in cx, cy and 3 % in fx, fy, so whether the RMS of
+        # 20 seeds lands in the window is luck (fx: 63 %, cx: 20 % of 20-seed sets):
+        # hold the median-based scale, which a few collapsed seeds do not move
+        assert all(in_window(v) for v in scale.values()), report
+        # known defect, pinned (seeds 0-19: RMS cx 3.97, cy 8.09; 11 is the worst): this
+        # fails once it is fixed
+        assert rms["cx"] > Z_WINDOW[1] and rms["cy"] > Z_WINDOW[1], report
+    else:
+        # Known defect, pinned: with s1-s4 the principal point is all but unidentifiable
+        # (at the truth its Cramer-Rao bound is ~230 px in cx and ~200 px in cy, against
+        # 3 and 2 px without the prism terms), and OpenCV's std, linearised at each fit
+        # (and pseudo-inverted as for rational8), says 10-50 px, under 1 px on some
+        # seeds, for errors of 10-160 px. Seeds 0-19: z RMS cx 13.6, cy 16.4, and even
+        # the median-based scale is 3.0, 2.5; over 100 seeds the RMS is 133, 115. These
+        # assertions fail once it is fixed.
+        assert rms["cx"] > 2 * Z_WINDOW[1] and rms["cy"] > 2 * Z_WINDOW[1], report
+        assert scale["cx"] > Z_WINDOW[1] and scale["cy"] > Z_WINDOW[1], report
+        # fx, fy are understated by ~1.5x here (over 100 seeds: RMS 1.7, median-based
+        # scale 1.4, 1.5), so 20 seeds land on either side of 1.6: held to the order of
+        # magnitude only (seeds 0-19: scale 0.97, 0.89)
+        assert all(0.6 < scale[n] < 2.5 for n in ("fx", "fy")), report
+
+
+def opencv_fisheye_std(r, dets):
+    """sigma^2 (JtJ)^-1 of an OpenCV fisheye fit, J from OpenCV's own analytic Jacobian.
+
+    OpenCV reports no fisheye std; this is the covariance camval's torch solver reports
+    (sigma^2 = SSE / (m - n), as calibrateCameraExtended's), built without camval.
+    """
+    nv = len(r.rvecs)
+    J = np.zeros((2 * 54 * nv, 8 + 6 * nv))
+    res = []
+    for k, (d, rv, tv) in enumerate(zip(dets, r.rvecs, r.tvecs, strict=True)):
+        p, jac = cv2.fisheye.projectPoints(BOARD.corners_mm.reshape(-1, 1, 3), rv, tv, r.K, r.dist)
+        res.append(p.reshape(-1, 2) - d.corners_px)
+        # jac columns: fx fy, cx cy, k1-k4, rvec, tvec, skew (fixed)
+        rows = slice(108 * k, 108 * (k + 1))
+        J[rows, :8] = jac[:, :8]
+        J[rows, 8 + 6 * k : 14 + 6 * k] = jac[:, 8:14]
+    res = np.concatenate(res).ravel()
+    cov = res @ res / (J.shape[0] - J.shape[1]) * np.linalg.inv(J.T @ J)
+    names = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
+    return dict(zip(names, np.sqrt(np.diag(cov))[:8], strict=True))
+
 
 def test_fisheye_model():
-    K = np.array([[500.0, 0, 639.5], [0, 500.0, 479.5], [0, 0, 1]])
-    dist = np.array([0.05, -0.01, 0.002, -0.0005])
-    poses = generate_poses(
-        BOARD, count=15, distance_mm=300, f_eq_mm=10, sensor_size_mm=(25.6, 19.2), seed=1
-    )
-    dets = synthetic(K, dist, fisheye=True, poses=poses)
+    dets = synthetic(FISHEYE_K, FISHEYE_DIST, fisheye=True, poses=fisheye_poses())
     r = calibrate_opencv(dets, BOARD.corners_mm, SIZE, camera_model="fisheye")
     assert r.rms_px < 0.2
-    # OpenCV reports no fisheye std; camval's solver does (its parity is tested elsewhere)
-    from camval.calibrate.torch_solver import calibrate_torch
-
-    std = calibrate_torch(dets, BOARD.corners_mm, SIZE, camera_model="fisheye").std
+    # the std camval's solver reports, from OpenCV's Jacobian (no torch fit here): equal
+    # to camval's and held to the scatter over seeds in test_torch_solver.py
+    std = opencv_fisheye_std(r, dets)
     for name, true in (("fx", 500.0), ("fy", 500.0), ("cx", 639.5), ("cy", 479.5)):
         assert abs(getattr(r, name) - true) < 4 * std[name], name
 
