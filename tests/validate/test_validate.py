@@ -17,6 +17,28 @@ from camval.validate.run import check_model, validate
 SCHEMA = Path(__file__).resolve().parents[2] / "camval" / "report" / "schema.json"
 
 
+# Quality of the default double-Gauss run (seed 0), measured: fx 0.008 %, fy 0.057 %,
+# principal point 1.31 px, mapping max 0.44 / RMS 0.098 px, projection max 0.85 / RMS
+# 0.23 px, reprojection 0.12 px, non-centrality 0.052 px, falloff 0.0021. A 0.4 % focal
+# bias (fx, fy of that calibration x or / 1.004; 0.4 % of the 800 px half diagonal is
+# 3.2 px) gives focal 0.39-0.46 %, mapping max 2.8-3.6 / RMS 1.7-1.9 px, projection max
+# 2.7-4.0 / RMS 1.7-2.1 px: each bound is 2-4x the measured value and below those.
+DEFAULT_QUALITY = {
+    "focal_length_fx": 0.2,  # %; the calibration's std of fx is 0.053 %
+    "focal_length_fy": 0.2,
+    # std of (cx, cy) is (3.0, 1.9) px and a focal bias leaves it: the plain tolerance,
+    # without the 3-std widening (10.7 px here)
+    "principal_point": 5.0,
+    "distortion_mapping_max": 1.2,
+    "distortion_mapping_rms": 0.3,
+    "projection_difference_max": 2.0,
+    "projection_difference_rms": 0.6,
+    "reprojection_rms": 0.25,  # corner noise (a focal bias is absorbed by fx)
+    "non_centrality": 0.15,  # from the prescription and the poses alone
+    "falloff_vs_relative_illumination": 0.006,
+}
+
+
 @pytest.fixture(scope="module")
 def dgauss_default():
     """The README's main job: the shipped double-Gauss with the default settings."""
@@ -25,6 +47,12 @@ def dgauss_default():
 
 def test_double_gauss_passes_with_defaults(dgauss_default):
     r = dgauss_default
+    # the measured quality, from the report's dict, before the verdict: passing the
+    # tolerances is not enough (a 0.4 % focal bias passes focal_length at 0.5 %)
+    value = {c["name"]: c["value"] for c in r.as_dict()["comparisons"]}
+    assert None not in value.values(), value  # None: not finite
+    worse = {n: value[n] for n, b in DEFAULT_QUALITY.items() if not value[n] <= b}
+    assert not worse, worse
     failed = [c.name for c in r.comparisons if not c.passed]
     assert r.passed, failed
     names = {c.name for c in r.comparisons}
@@ -123,6 +151,84 @@ def test_check_model_names_the_failing_comparison(dgauss_default, tmp_path):
         == 1
     )
     assert main(["check-model", "dgauss.50mm", "--claimed", str(tmp_path / "missing.yaml")]) == 2
+
+
+# check-model's documented default tolerances (camval/validate/tolerances.py, README)
+CHECK_TOLERANCES = {
+    "focal_length_fx": 0.5,
+    "focal_length_fy": 0.5,
+    "principal_point": 5.0,
+    "distortion_mapping_max": 3.0,
+    "distortion_mapping_rms": 0.75,
+    "projection_difference_max": 3.0,
+    "projection_difference_rms": 0.75,
+}
+
+
+def test_check_model_tolerances_hold_at_their_edges(tmp_path):
+    """Claimed models at 0.7x and 1.3x of each tolerance, their values known in closed form.
+
+    A tolerance off by a factor 2, or held against the wrong quantity, fails here; the
+    controls above sit at about twice the tolerance.
+    """
+    from camval.optics.library import load_lens
+    from camval.optics.paraxial import paraxial_analysis
+    from camval.sensor.spec import SensorModel
+    from camval.trace.mapping import lens_truth
+
+    # check-model's truth (infinity focus), and a pinhole5 model fitted to its chief-ray
+    # mapping with f = f_eq / pitch and the principal point on the axis
+    w, h, pitch = 1280, 960, 0.02
+    p = load_lens("dgauss.50mm")
+    sensor = SensorModel(width_px=w, height_px=h, pixel_pitch_um=1000 * pitch)
+    truth = lens_truth(p, paraxial_analysis(p, focus_mm=None, f_number=None), sensor)
+    f, (cu, cv) = truth.f_eq_px, truth.principal_point_px
+    keep = (truth.height_px <= 800) & (truth.field_rad > 0)
+    t, r_true = np.tan(truth.field_rad[keep]), truth.height_px[keep]
+    k = np.linalg.lstsq(f * np.stack([t**3, t**5, t**7], -1), r_true - f * t, rcond=None)[0]
+    fit = f * t * (1 + k[0] * t**2 + k[1] * t**4 + k[2] * t**6)
+    assert np.abs(fit - r_true).max() < 1e-3  # px: the base model is the truth
+    dist = [k[0], k[1], 0.0, 0.0, k[2]]
+
+    def check(name, sx=1.0, sy=1.0, dpp=0.0):
+        # focal lengths scaled by sx, sy; principal point moved dpp px along (0.6, 0.8)
+        K = np.array([[f * sx, 0, cu + 0.6 * dpp], [0, f * sy, cv + 0.8 * dpp], [0, 0, 1]])
+        r = check_model(
+            "dgauss.50mm", claimed_yaml(tmp_path / f"{name}.yaml", K, dist, (w, h), pitch)
+        )
+        comps = {c.name: c for c in r.comparisons}
+        assert {n: c.tolerance for n, c in comps.items()} == CHECK_TOLERANCES
+        return r, comps
+
+    def at(c, expected, q, rel=1e-6):
+        assert c.value == pytest.approx(expected, rel=rel, abs=1e-9), c
+        assert c.passed == (q < 1), c
+
+    # fx out and fy in, then the reverse (an axis mixed up fails); the principal point
+    # along a diagonal (a distance from one coordinate alone fails)
+    for q_x, q_y, q_pp in ((1.3, 0.7, 1.3), (0.7, 1.3, 0.7)):
+        _, c = check(f"focal{q_x}", 1 + q_x * 0.005, 1 + q_y * 0.005, q_pp * 5.0)
+        at(c["focal_length_fx"], q_x * 0.5, q_x)
+        at(c["focal_length_fy"], q_y * 0.5, q_y)
+        at(c["principal_point"], q_pp * 5.0, q_pp)
+    # a focal scale s moves every pixel radially by s times its radius, which no rotation
+    # takes back: max s x 799.3 px at the grid's corner, RMS s x 461.5 px over the sensor;
+    # the mapping out to the 800 px half diagonal: max s x 800, RMS s x 800 / sqrt(3).
+    # 5 %: the comparisons' own sampling (grid, field angles) against these continua
+    corner = np.hypot((w - 1) / 2, (h - 1) / 2)
+    rms_radius = np.sqrt(((w - 1) ** 2 + (h - 1) ** 2) / 12)
+    for q in (0.7, 1.3):
+        s = q * 3.0 / corner
+        _, c = check(f"max{q}", 1 + s, 1 + s)
+        at(c["projection_difference_max"], q * 3.0, q, rel=0.05)
+        at(c["distortion_mapping_max"], s * 800, q, rel=0.05)
+        s = q * 0.75 / rms_radius
+        r, c = check(f"rms{q}", 1 + s, 1 + s)
+        at(c["projection_difference_rms"], q * 0.75, q, rel=0.05)
+        at(c["distortion_mapping_rms"], s * 800 / np.sqrt(3), q, rel=0.05)
+        # the RMS controls keep the maxima in: at 0.7x the whole model passes
+        assert c["projection_difference_max"].passed and c["distortion_mapping_max"].passed
+        assert r.passed == (q < 1)
 
 
 def test_fisheye_with_a_pinhole_model_fails():

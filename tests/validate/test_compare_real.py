@@ -1,0 +1,236 @@
+"""camval.compare_real and camval compare-real on real photographs (the LifeCam set).
+
+The reference is plain OpenCV, computed here: findChessboardCornersSB with
+CALIB_CB_ACCURACY and calibrateCamera on the same images (../shared/real-captures/SOURCES.md).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import camval
+from camval.cli import main
+from tests.conftest import ROOT
+
+REAL_CAPTURES = ROOT.parent / "shared" / "real-captures"
+SCHEMA = ROOT / "camval" / "report" / "schema.json"
+BOARD = (10, 10)  # inner corners (SOURCES.md)
+SQUARE_MM = 25.4
+# the webcam's prescription is unknown: hold it against the double-Gauss at a pitch that
+# puts its focal length (2517.9 px at 20 um) near the webcam's 709 px; the lens comparisons
+# are not expected to pass, the calibration is what is checked
+LENS, PIXEL_UM = "dgauss.50mm", 71.0
+CLI_IMAGES = ("img0.png", "img1.png", "img2.png", "img3.png")
+
+
+def board_toml(path: Path, inner=BOARD) -> Path:
+    path.write_text(
+        'schema = "camval.target/1"\nkind = "checkerboard"\n'
+        f"inner_corners = [{inner[0]}, {inner[1]}]\nsquare_size_mm = {SQUARE_MM}\n"
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def checkerboard_dir() -> Path:
+    d = REAL_CAPTURES / "lifecam-checkerboard-640x480"
+    if not d.is_dir():
+        pytest.fail(f"../shared/real-captures not found at {d}")
+    assert len(list(d.glob("*.png"))) == 14, d
+    return d
+
+
+@pytest.fixture(scope="module")
+def board(tmp_path_factory) -> Path:
+    return board_toml(tmp_path_factory.mktemp("board") / "lifecam_10x10.toml")
+
+
+@pytest.fixture(scope="module")
+def real(checkerboard_dir, board):
+    images = sorted(checkerboard_dir.glob("*.png"))
+    return camval.compare_real(
+        LENS, images, target=board, pixel_um=PIXEL_UM, camera_model="pinhole5"
+    )
+
+
+@pytest.fixture(scope="module")
+def plain(checkerboard_dir):
+    """Plain OpenCV, independent of camval: its own reading, finder flags and calibration."""
+    obj = np.zeros((BOARD[0] * BOARD[1], 3), np.float32)
+    obj[:, :2] = np.mgrid[0 : BOARD[0], 0 : BOARD[1]].T.reshape(-1, 2) * SQUARE_MM
+    found = {}
+    for f in sorted(checkerboard_dir.glob("*.png")):
+        gray = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        ok, corners = cv2.findChessboardCornersSB(gray, BOARD, flags=cv2.CALIB_CB_ACCURACY)
+        if ok:
+            found[f.name] = corners
+    rms, K, dist, _, _ = cv2.calibrateCamera(
+        [obj] * len(found), list(found.values()), gray.shape[::-1], None, None
+    )
+    return {"found": found, "rms": rms, "K": K, "dist": dist.ravel(), "obj": obj}
+
+
+def test_compare_real_calibration_against_plain_opencv(real, plain):
+    cal = real.settings["calibration"]
+    views = {v["image"]: v for v in cal["views"]}
+    assert len(views) == 14 and real.settings["image_size"] == [640, 480]
+    # plain OpenCV finds every board (SOURCES.md: 14 of 14, RMS 0.220 px, fx 709.3)
+    assert len(plain["found"]) == 14
+    assert plain["rms"] == pytest.approx(0.220, abs=0.005)
+    assert plain["K"][0, 0] == pytest.approx(709.3, abs=0.5)
+    # camval finds 13 (misses img13.png) with a reprojection RMS of 0.306 px against plain
+    # OpenCV's 0.220: its finder adds CALIB_CB_NORMALIZE_IMAGE, which moves the corners by
+    # 0.31 px RMS (up to 1.4 px) and fx, fy by +0.75 %, cy by +3.4 px (issue 13). The bounds
+    # hold today's gap, not equality; tighten them when issue 13 is fixed.
+    found = [name for name, v in views.items() if v["found"]]
+    assert len(found) >= 13 and set(found) <= set(plain["found"])
+    # corner by corner (a 10 x 10 board's order is ambiguous: either end first). Today:
+    # mean offset (-0.05, 0.01) px, RMS 0.31 px; a half-pixel convention slip gives 0.5
+    diff = []
+    for u in real.data["residuals"]:
+        a, b = np.array(u["uv"]), plain["found"][u["image"]].reshape(-1, 2)
+        diff.append(min(a - b, a - b[::-1], key=lambda d: np.abs(d).max()))
+    diff = np.concatenate(diff)
+    assert np.hypot(*diff.mean(axis=0)) <= 0.15
+    assert np.sqrt(np.mean(np.sum(diff**2, axis=1))) <= 0.45
+    assert cal["rms_px"] <= 1.5 * plain["rms"]
+    K = plain["K"]
+    assert abs(cal["fx"] / K[0, 0] - 1) <= 0.010
+    assert abs(cal["fy"] / K[1, 1] - 1) <= 0.010
+    assert np.hypot(cal["cx"] - K[0, 2], cal["cy"] - K[1, 2]) <= 5.0
+
+
+def test_compare_real_calibrates_its_own_corners_as_opencv_does(real, plain):
+    # the calibration stage alone, exactly: camval's detected corners (the report's
+    # residual data) through plain calibrateCamera give camval's intrinsics
+    used = real.data["residuals"]
+    assert len(used) == sum(v["found"] for v in real.settings["calibration"]["views"])
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    rms, K, _, _, _ = cv2.calibrateCamera(
+        [plain["obj"]] * len(used),
+        [np.array(u["uv"], np.float32) for u in used],
+        (640, 480),
+        None,
+        None,
+        criteria=crit,
+    )
+    cal = real.settings["calibration"]
+    # float32 corners against camval's float64: agreement to 1e-5 (a 0.4 % bias is 400x that)
+    assert np.array(cal["camera_matrix"]) == pytest.approx(K, rel=1e-5, abs=1e-3)
+    assert cal["rms_px"] == pytest.approx(rms, rel=1e-4)
+    # residuals are model minus detection: their RMS is the reported one
+    res = np.concatenate([np.array(u["residual"]) for u in used])
+    assert np.sqrt(np.mean(np.sum(res**2, axis=1))) == pytest.approx(cal["rms_px"], rel=1e-6)
+
+
+def test_compare_real_holds_the_calibration_against_the_lens(real):
+    value = {c.name: c for c in real.comparisons}
+    assert set(value) == {
+        "focal_length_fx",
+        "focal_length_fy",
+        "principal_point",
+        "distortion_mapping_max",
+        "distortion_mapping_rms",
+        "projection_difference_max",
+        "projection_difference_rms",
+        "reprojection_rms",
+    }  # no flat field given: no falloff comparison
+    cal = real.settings["calibration"]
+    assert value["reprojection_rms"].value == cal["rms_px"] and value["reprojection_rms"].passed
+    # the focal comparison is against f_eq / pitch of the lens asked for
+    f_true = real.settings["f_eq_mm"] / real.settings["pixel_pitch_mm"]
+    assert value["focal_length_fx"].value == pytest.approx(100 * abs(cal["fx"] / f_true - 1))
+    # the webcam is not a double-Gauss: its distortion (k1 0.2, k2 -1.8) fails the mapping
+    assert not real.passed and not value["distortion_mapping_max"].passed
+    assert all(len(i["sha256"]) == 64 for i in real.settings["images"])
+
+
+@pytest.fixture(scope="module")
+def cli_run(checkerboard_dir, board, tmp_path_factory):
+    # four of the boards keep the run short (detection dominates: about 0.2 s a board)
+    tmp = tmp_path_factory.mktemp("compare-real")
+    images = tmp / "images"
+    images.mkdir()
+    for name in CLI_IMAGES:
+        shutil.copy(checkerboard_dir / name, images / name)
+    (images / "notes.txt").write_text("not an image: skipped")
+    out = tmp / "rep"
+    args = ["--images", str(images), "--target", str(board), "--pixel-um", str(PIXEL_UM)]
+    return main(["compare-real", LENS, *args, "-o", str(out)]), out
+
+
+def test_compare_real_cli_writes_the_report(cli_run, real, board):
+    import jsonschema
+
+    code, out = cli_run
+    assert code == 1  # a check failed (the lens comparisons), not bad input
+    report = json.loads((out / "report.json").read_text())
+    jsonschema.validate(report, json.loads(SCHEMA.read_text()))
+    assert report["kind"] == "compare-real" and report["passed"] is False
+    lens = report["lenses"][0]
+    settings = lens["settings"]
+    assert lens["lens"] == LENS
+    assert [Path(i["path"]).name for i in settings["images"]] == sorted(CLI_IMAGES)
+    # the default camera model (auto) picks the pinhole the API test asks for
+    assert settings["camera_model"] == "pinhole5"
+    cal = settings["calibration"]
+    assert [v["found"] for v in cal["views"]] == [True] * len(CLI_IMAGES)
+    # the options reach the API (four boards calibrate poorly: no check on fx here)
+    assert settings["pixel_pitch_mm"] == pytest.approx(PIXEL_UM / 1000)
+    assert settings["target"] == board.stem and settings["image_size"] == [640, 480]
+    assert [c["name"] for c in report["comparisons"]] == [c.name for c in real.comparisons]
+    value = {c["name"]: c["value"] for c in report["comparisons"]}
+    assert value["reprojection_rms"] == pytest.approx(cal["rms_px"])
+    suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
+    failures = sum(not c["passed"] for c in report["comparisons"])
+    assert suite.get("failures") == str(failures) and 0 < failures < len(value)
+    assert "data:image/png;base64," in (out / "index.html").read_text()
+
+
+def compare_real_cli(capsys, images, target, *extra):
+    code = main(["compare-real", LENS, "--images", str(images), "--target", str(target), *extra])
+    err = capsys.readouterr().err
+    return code, err
+
+
+def test_compare_real_cli_bad_input(checkerboard_dir, board, tmp_path, capsys):
+    px = ["--pixel-um", str(PIXEL_UM), "-o", str(tmp_path / "rep")]
+
+    def fails(images, target, *words):
+        code, err = compare_real_cli(capsys, images, target, *px)
+        assert code == 2, err
+        # one line naming the problem, never a traceback
+        assert err.startswith("camval: error: ") and err.count("\n") == 1, err
+        assert "Traceback" not in err and all(w in err for w in words), err
+
+    fails(tmp_path / "missing", board, str(tmp_path / "missing"), "not a folder")
+    (tmp_path / "empty").mkdir()
+    fails(tmp_path / "empty", board, "no images")
+    fails(checkerboard_dir, tmp_path / "nosuch.toml", "nosuch.toml", "no such file")
+    # a wrong board size (20 x 20 fails fast; one image keeps it short): no board found.
+    # The message counts the views but names neither the board nor the image (reported;
+    # asserted as it is today)
+    one = tmp_path / "one"
+    one.mkdir()
+    shutil.copy(checkerboard_dir / "img0.png", one / "img0.png")
+    fails(one, board_toml(tmp_path / "b20.toml", (20, 20)), "only 0 view(s)", "at least 3")
+    # images of different sizes: the odd one out is named
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    shutil.copy(checkerboard_dir / "img0.png", mixed / "img0.png")
+    shutil.copy(
+        next((REAL_CAPTURES / "lifecam-charuco-1280x720").glob("*.jpg")), mixed / "wide.jpg"
+    )
+    fails(mixed, board, "wide.jpg", "(1280, 720)")
+    assert not (tmp_path / "rep").exists()
+    # a missing required option is a usage error (argparse), naming the option
+    with pytest.raises(SystemExit) as exc:
+        main(["compare-real", LENS, "--images", str(mixed), "--target", str(board)])
+    assert exc.value.code == 2 and "--pixel-um" in capsys.readouterr().err
