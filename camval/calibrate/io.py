@@ -15,12 +15,17 @@ __all__ = ["write_calibration"]
 
 
 def write_calibration(
-    result: CalibrationResult, out_dir: Path, *, pixel_pitch_mm: float | None = None
+    result: CalibrationResult,
+    out_dir: Path,
+    *,
+    pixel_pitch_mm: float | None = None,
+    extra: dict | None = None,
 ) -> tuple[Path, Path]:
     """Write ``calibration.yaml`` and ``calibration.json`` into ``out_dir``.
 
     The YAML is OpenCV FileStorage with ``camera_matrix``, ``distortion_coefficients``,
-    ``image_width`` and ``image_height``.
+    ``image_width`` and ``image_height``; ``extra`` keys (e.g. ``cross_validation``)
+    are added to the JSON.
     """
     import cv2
 
@@ -48,5 +53,6 @@ def write_calibration(
     doc = result.as_dict()
     if pixel_pitch_mm is not None:
         doc["pixel_pitch_mm"] = pixel_pitch_mm
+    doc.update(extra or {})
     write_json(json_path, doc)
     return yaml_path, json_path

@@ -27,6 +27,8 @@ __all__ = [
     "CalibrationResult",
     "ViewResult",
     "calibrate_opencv",
+    "project_points",
+    "usable_views",
 ]
 
 CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"]
@@ -69,9 +71,14 @@ class ViewResult:
     rms_px : float or None
         Reprojection RMS of the view (None when the board was not found).
     reason : str
-        Why not found, or why the view is an outlier.
+        Why not found, why the view was dropped, or why it is an outlier.
     outlier : bool
         RMS above three times the median of the views.
+    dropped_corners : tuple of int
+        Corners (board indices) dropped as outliers before the final solve.
+    square_px, sharpness_px : float or None
+        The detection's imaged square size and edge width (see
+        :class:`~camval.detect.checkerboard.Detection`).
     """
 
     image: str
@@ -79,6 +86,9 @@ class ViewResult:
     rms_px: float | None
     reason: str = ""
     outlier: bool = False
+    dropped_corners: tuple[int, ...] = ()
+    square_px: float | None = None
+    sharpness_px: float | None = None
 
 
 @dataclass(frozen=True)
@@ -106,6 +116,9 @@ class CalibrationResult:
     rvecs, tvecs : list of ndarray of shape (3,)
         Pose of each found view (board to camera, mm).
     solver : str
+    xi : float or None
+    notes : tuple of str
+        What was dropped (views, corners) and why, one line each.
     """
 
     camera_model: str
@@ -119,6 +132,7 @@ class CalibrationResult:
     tvecs: list[np.ndarray] = field(repr=False)
     solver: str = "opencv"
     xi: float | None = None
+    notes: tuple[str, ...] = ()
 
     @property
     def fx(self) -> float:
@@ -155,6 +169,7 @@ class CalibrationResult:
             "rms_px": self.rms_px,
             "xi": self.xi,
             "std": self.std,
+            "notes": list(self.notes),
             "views": [
                 {
                     "image": v.image,
@@ -162,6 +177,9 @@ class CalibrationResult:
                     "rms_px": v.rms_px,
                     "reason": v.reason,
                     "outlier": v.outlier,
+                    "dropped_corners": list(v.dropped_corners),
+                    "square_px": v.square_px,
+                    "sharpness_px": v.sharpness_px,
                 }
                 for v in self.views
             ],
@@ -199,13 +217,27 @@ def project_points(
     return out.reshape(-1, 2)
 
 
-def _check_views(obj: list[np.ndarray], img: list[np.ndarray], image_size: tuple[int, int]) -> None:
+def _not_enough_views(used: int, detections: list[Detection]) -> CalibrationError:
+    """Build the error for too few usable views, with what the images said."""
+    lost = [d for d in detections if not (d.found and len(d.ids) >= 6)]
+    said = "; ".join(f"{d.image or 'image'}: {d.reason or 'too few corners'}" for d in lost[:3])
+    more = f" (and {len(lost) - 3} more)" if len(lost) > 3 else ""
+    return CalibrationError(
+        f"only {used} of {len(detections)} view(s) with a detected board; calibration needs at "
+        f"least 3 (10 or more are advised)" + (f". {said}{more}" if said else "")
+    )
+
+
+def _check_views(
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    image_size: tuple[int, int],
+    detections: list[Detection] | None = None,
+) -> None:
     import cv2
 
     if len(obj) < 3:
-        raise CalibrationError(
-            f"only {len(obj)} view(s) with a detected board; calibration needs at least 3 (10 or more are advised)"
-        )
+        raise _not_enough_views(len(obj), detections or [])
     # Zhang's method needs boards that are not all parallel to the image plane:
     # look at the perspective part of each board-to-image homography
     tilts = []
@@ -223,6 +255,39 @@ def _check_views(obj: list[np.ndarray], img: list[np.ndarray], image_size: tuple
             "every view shows the board fronto-parallel, so the focal length cannot be told apart "
             "from the board distance; add views with the board tilted by 15-45°"
         )
+
+
+DEGENERATE_SPREAD_PX = 3.0
+"""A view whose corners spread (RMS about their mean) less than this is collapsed."""
+
+COLLINEAR_SPREAD_PX = 0.5
+"""A view whose corners spread less than this across their main axis lies on a line."""
+
+
+def usable_views(detections: list[Detection]) -> tuple[list[Detection], dict[int, str]]:
+    """Split the detections into those a solver can use and the degenerate ones.
+
+    Returns
+    -------
+    used : list of Detection
+        Found, at least 6 corners, neither collapsed nor collinear.
+    rejected : dict of int to str
+        ``id(detection)`` of the degenerate ones, with the reason.
+    """
+    found = [d for d in detections if d.found and len(d.ids) >= 6]
+    rejected = {id(d): why for d in found if (why := _degenerate_view(d.corners_px))}
+    return [d for d in found if id(d) not in rejected], rejected
+
+
+def _degenerate_view(corners_px: np.ndarray) -> str:
+    """Why a view cannot constrain a calibration ("" if it can): collapsed or collinear corners."""
+    pts = np.asarray(corners_px, dtype=np.float64)
+    s = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) / math.sqrt(len(pts))
+    if s[0] < DEGENERATE_SPREAD_PX:
+        return f"degenerate view dropped: its corners spread only {s[0]:.2f} px"
+    if s[1] < COLLINEAR_SPREAD_PX:
+        return f"degenerate view dropped: its corners lie on a line ({s[1]:.2f} px across it)"
+    return ""
 
 
 def calibrate_opencv(
@@ -251,21 +316,137 @@ def calibrate_opencv(
     CalibrationError
         Fewer than three usable views, all views fronto-parallel, or a solver failure.
     """
-    import cv2
-
     if camera_model not in CAMERA_MODELS:
         raise CalibrationError(
             f"unknown camera model {camera_model!r}; use one of {', '.join(CAMERA_MODELS)}"
         )
-    used = [d for d in detections if d.found and len(d.ids) >= 6]
+    used, rejected = usable_views(detections)
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
     img = [np.ascontiguousarray(d.corners_px, dtype=np.float64) for d in used]
-    _check_views(obj, img, image_size)
+    _check_views(obj, img, image_size, detections)
+    while True:
+        try:
+            rms, K, dist, rvecs, tvecs, std, xi, order = _solve(
+                camera_model, obj, img, image_size, fix_aspect
+            )
+            break
+        except _SolverFailure as exc:
+            culprit = _culprit(exc, camera_model, obj, img, image_size, fix_aspect)
+            if culprit is None or len(used) - 1 < 3:
+                names = ", ".join(d.image or "?" for d in used)
+                raise CalibrationError(
+                    f"OpenCV could not calibrate the {camera_model} model from {len(used)} views "
+                    f"({names}), and no single view is to blame: use views where the board "
+                    "fills more of the frame and is tilted 15-45°, or another camera model"
+                ) from None
+            rejected[id(used[culprit])] = (
+                f"ill-conditioned view dropped: OpenCV's {camera_model} calibration fails "
+                "with it and succeeds without it (its pose is not determined by its corners)"
+            )
+            del used[culprit], obj[culprit], img[culprit]
+    dropped: list[Detection] = []
+    if order is not None:
+        # the omnidirectional initialisation may drop views: carry them as unused
+        dropped = [used[k] for k in range(len(used)) if k not in order]
+        used = [used[k] for k in order]
+        obj = [obj[k] for k in order]
+        img = [img[k] for k in order]
+    w, h = image_size
+    rvecs = [np.asarray(r).ravel() for r in rvecs]
+    tvecs = [np.asarray(t).ravel() for t in tvecs]
+    view_rms = []
+    for o, p, r, t in zip(obj, img, rvecs, tvecs, strict=True):
+        proj = project_points(camera_model, o, r, t, K, dist, xi)
+        view_rms.append(float(np.sqrt(np.mean(np.sum((proj - p) ** 2, axis=1)))))
+    median = float(np.median(view_rms))
+    by_name = iter(zip(used, view_rms, strict=True))
+    views, nxt = [], next(by_name, None)
+    for d in detections:
+        if nxt is not None and d is nxt[0]:
+            rv = nxt[1]
+            bad = rv > 3 * median and rv > 0.1
+            views.append(
+                ViewResult(
+                    d.image, True, rv, "reprojection RMS over 3x the median" if bad else "", bad
+                )
+            )
+            nxt = next(by_name, None)
+        elif id(d) in rejected:
+            views.append(ViewResult(d.image, True, None, rejected[id(d)], outlier=True))
+        elif camera_model == "omnidir" and any(d is q for q in dropped):
+            views.append(
+                ViewResult(d.image, True, None, "not used by the omnidirectional initialisation")
+            )
+        else:
+            views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
+    notes = tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected)
+    return CalibrationResult(
+        camera_model,
+        (w, h),
+        np.asarray(K, float),
+        np.asarray(dist, float),
+        float(rms),
+        std,
+        views,
+        rvecs,
+        tvecs,
+        xi=xi,
+        notes=notes,
+    )
+
+
+class _SolverFailure(Exception):
+    """OpenCV's solver raised (its text is kept for finding the view, never shown)."""
+
+
+def _culprit(
+    exc: _SolverFailure,
+    camera_model: str,
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    image_size: tuple[int, int],
+    fix_aspect: bool,
+) -> int | None:
+    """Find the one view without which the solver succeeds (OpenCV may name it), or None."""
+    import re
+
+    named = re.search(r"input array (\d+)", str(exc))
+    candidates = [int(named.group(1))] if named else []
+    candidates += [k for k in range(len(obj)) if k not in candidates]
+    if len(obj) - 1 < 3:
+        return None
+    for k in candidates:
+        if not 0 <= k < len(obj):
+            continue
+        try:
+            _solve(
+                camera_model,
+                obj[:k] + obj[k + 1 :],
+                img[:k] + img[k + 1 :],
+                image_size,
+                fix_aspect,
+            )
+        except _SolverFailure:
+            continue
+        return k
+    return None
+
+
+def _solve(
+    camera_model: str,
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    image_size: tuple[int, int],
+    fix_aspect: bool,
+) -> tuple[Any, ...]:
+    """One OpenCV solve: rms, K, dist, rvecs, tvecs, std, xi, the omnidir view order."""
+    import cv2
+
     w, h = image_size
     k0 = np.array([[max(w, h), 0, (w - 1) / 2], [0, max(w, h), (h - 1) / 2], [0, 0, 1.0]])
     std: dict[str, float] = {}
     xi = None
-    dropped: list[Detection] = []
+    order = None
     try:
         if camera_model == "omnidir":
             crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-10)
@@ -281,16 +462,11 @@ def calibrate_opencv(
             )
             xi = float(np.asarray(xi_arr).ravel()[0])
             dist = np.asarray(dist).ravel()
-            # the omnidirectional initialisation may drop views: carry them as unused
             kept = sorted(
                 zip(np.asarray(idx).ravel().tolist(), rvecs, tvecs, strict=True), key=lambda q: q[0]
             )
             order = [q[0] for q in kept]
             rvecs, tvecs = [q[1] for q in kept], [q[2] for q in kept]
-            dropped = [used[k] for k in range(len(used)) if k not in order]
-            used = [used[k] for k in order]
-            obj = [obj[k] for k in order]
-            img = [img[k] for k in order]
         elif camera_model == "fisheye":
             flags = (
                 cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
@@ -334,43 +510,5 @@ def calibrate_opencv(
                 for n, v in zip(names, np.asarray(std_int).ravel()[: len(names)], strict=True)
             }
     except cv2.error as exc:
-        raise CalibrationError(
-            f"OpenCV could not calibrate ({camera_model}): {exc.err or exc}"
-        ) from None
-    rvecs = [np.asarray(r).ravel() for r in rvecs]
-    tvecs = [np.asarray(t).ravel() for t in tvecs]
-    view_rms = []
-    for o, p, r, t in zip(obj, img, rvecs, tvecs, strict=True):
-        proj = project_points(camera_model, o, r, t, K, dist, xi)
-        view_rms.append(float(np.sqrt(np.mean(np.sum((proj - p) ** 2, axis=1)))))
-    median = float(np.median(view_rms))
-    by_name = iter(zip(used, view_rms, strict=True))
-    views, nxt = [], next(by_name, None)
-    for d in detections:
-        if nxt is not None and d is nxt[0]:
-            rv = nxt[1]
-            bad = rv > 3 * median and rv > 0.1
-            views.append(
-                ViewResult(
-                    d.image, True, rv, "reprojection RMS over 3x the median" if bad else "", bad
-                )
-            )
-            nxt = next(by_name, None)
-        elif camera_model == "omnidir" and any(d is q for q in dropped):
-            views.append(
-                ViewResult(d.image, True, None, "not used by the omnidirectional initialisation")
-            )
-        else:
-            views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
-    return CalibrationResult(
-        camera_model,
-        (w, h),
-        np.asarray(K, float),
-        np.asarray(dist, float),
-        float(rms),
-        std,
-        views,
-        rvecs,
-        tvecs,
-        xi=xi,
-    )
+        raise _SolverFailure(str(exc.err or exc)) from None
+    return rms, K, dist, rvecs, tvecs, std, xi, order

@@ -25,6 +25,7 @@ from camval.calibrate.opencv import (
     CalibrationResult,
     ViewResult,
     _check_views,
+    usable_views,
 )
 from camval.detect.checkerboard import Detection
 
@@ -129,10 +130,10 @@ def calibrate_torch(
             f"the torch solver calibrates {', '.join(supported)}; got {camera_model!r} "
             "(the omnidirectional model is OpenCV's only)"
         )
-    used = [d for d in detections if d.found and len(d.ids) >= 6]
+    used, rejected = usable_views(detections)
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
     img = [np.ascontiguousarray(d.corners_px, dtype=np.float64) for d in used]
-    _check_views(obj, img, image_size)
+    _check_views(obj, img, image_size, detections)
     K0, rv0, tv0 = zhang_initialisation(obj, img)
     nd = _N_DIST[camera_model]
     fisheye = camera_model == "fisheye"
@@ -223,6 +224,8 @@ def calibrate_torch(
                     d.image, True, rv, "reprojection RMS over 3x the median" if bad else "", bad
                 )
             )
+        elif id(d) in rejected:
+            views.append(ViewResult(d.image, True, None, rejected[id(d)], outlier=True))
         else:
             views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
     rvecs = list(p[4 + nd : 4 + nd + 3 * nv].reshape(nv, 3))
@@ -239,4 +242,5 @@ def calibrate_torch(
         rvecs,
         tvecs,
         solver="torch",
+        notes=tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected),
     )

@@ -25,6 +25,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "--pixel-um", type=float, default=None, help="pixel pitch, recorded in the output"
     )
+    p.add_argument(
+        "--cross-validate",
+        action="store_true",
+        help="also calibrate two halves of the views and compare their models over the image",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the --cross-validate split")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument(
         "-o", "--output", required=True, metavar="OUT", help="folder for calibration.yaml and .json"
@@ -50,45 +56,40 @@ def _calibrate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from camval.calibrate.io import write_calibration
-    from camval.calibrate.opencv import calibrate_opencv
-    from camval.detect.checkerboard import detect_charuco, detect_checkerboard, load_image
-    from camval.errors import CamvalError
-    from camval.targets.definitions import CharucoBoard, Checkerboard, load_target
+    from camval.calibrate.robust import calibrate_robust
+    from camval.detect.images import detect_in_images
+    from camval.targets.definitions import load_target
 
     target = load_target(args.target)
-    if not isinstance(target, Checkerboard | CharucoBoard):
-        raise CamvalError(
-            f"{target.name}: calibration needs a checkerboard or ChArUco target, not {target.kind}"
-        )
-    detections, size = [], None
-    for path in args.images:
-        img = load_image(path)
-        this = (img.shape[1], img.shape[0])
-        if size is not None and this != size:
-            raise CamvalError(f"{path}: image size {this} differs from the first image's {size}")
-        size = this
-        if isinstance(target, CharucoBoard):
-            detections.append(detect_charuco(img, target, name=Path(path).name))
-        else:
-            detections.append(
-                detect_checkerboard(
-                    img, target.inner_corners, name=Path(path).name, method=args.detector
-                )
-            )
-    if args.solver == "torch":
-        from camval.calibrate.torch_solver import calibrate_torch
+    detections, size = detect_in_images(args.images, target, method=args.detector)
+    result = calibrate_robust(
+        detections,
+        target.corners_mm,
+        size,
+        camera_model=args.camera_model,
+        solver=args.solver,
+        device=args.device,
+    )
+    extra = {}
+    if args.cross_validate:
+        from camval.calibrate.crossval import cross_validate
 
-        result = calibrate_torch(
-            detections, target.corners_mm, size, camera_model=args.camera_model, device=args.device
+        cv = cross_validate(
+            detections,
+            target.corners_mm,
+            size,
+            camera_model=args.camera_model,
+            solver=args.solver,
+            device=args.device,
+            seed=args.seed,
         )
-    else:
-        result = calibrate_opencv(
-            detections, target.corners_mm, size, camera_model=args.camera_model
-        )
+        extra["cross_validation"] = cv.as_dict()
     pitch = None if args.pixel_um is None else args.pixel_um / 1000.0
-    yaml_path, json_path = write_calibration(result, Path(args.output), pixel_pitch_mm=pitch)
+    yaml_path, json_path = write_calibration(
+        result, Path(args.output), pixel_pitch_mm=pitch, extra=extra
+    )
     if args.json:
-        print(dumps_json(result.as_dict()))
+        print(dumps_json({**result.as_dict(), **extra}))
     else:
         found = sum(v.found for v in result.views)
         print(
@@ -96,8 +97,17 @@ def _calibrate(args: argparse.Namespace) -> int:
             f"cy {result.cy:.3f} px, RMS {result.rms_px:.4f} px, {found}/{len(result.views)} views"
         )
         for v in result.views:
-            if not v.found or v.outlier:
+            if not v.found or (v.outlier and v.rms_px is not None):
                 print(f"  {v.image}: {v.reason}")
+        for note in result.notes:
+            print(f"  {note}")
+        if args.cross_validate:
+            cvd = extra["cross_validation"]
+            print(
+                f"cross-validation ({len(cvd['views_a'])} + {len(cvd['views_b'])} views, seed "
+                f"{args.seed}): the halves' models differ by {cvd['rms_px']:.3f} px RMS, "
+                f"{cvd['max_px']:.3f} px max; their covariances predict {cvd['predicted_rms_px']:.3f} px RMS"
+            )
         print(f"Wrote {yaml_path} and {json_path}")
     return 0
 

@@ -1,13 +1,22 @@
 """Find calibration boards in images (OpenCV), with per-image results, never exceptions.
 
 A board that is not found is a :class:`Detection` with ``found=False`` and a
-reason; the caller goes on with the other images. Images of any bit depth are
-scaled to 8 bits for OpenCV's finders (robustly, by percentiles), and the corners
-are returned in OpenCV's pixel convention (pixel centres at integers).
+reason (no board, a board partly outside the frame, a board of another size, a
+blurred image); the caller goes on with the other images. Images of any bit depth
+are scaled linearly to 8 bits for OpenCV's finders (between robust percentiles),
+and the corners are returned in OpenCV's pixel convention (pixel centres at
+integers).
+
+Corners are localised on the linear image: no histogram equalisation or other
+nonlinear remap moves a corner. ``findChessboardCornersSB`` with
+``CALIB_CB_NORMALIZE_IMAGE`` places corners 0.3-1 px off on real photographs and
+on boards imaged outside camval (``benchmarks/detection.py``); equalising may
+still help to *find* a board, and its corners are then refined on the original.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -54,6 +63,15 @@ class Detection:
         Why the board was not found ("" when found).
     image_size : tuple of int
         (width, height).
+    square_px : float or None
+        The smallest median spacing of neighbouring corners along a board axis, px.
+    sharpness_px : float or None
+        Mean width of the black-to-white transition across the board's edges
+        (10-90 %, ``estimateChessboardSharpness``), px: about 1-2 for a sharp
+        image, above ~3 blurred. For a board not found, an estimate over the
+        whole image (edge contrast over the steepest gradients).
+    method : str
+        How the corners were found and refined.
     """
 
     image: str
@@ -62,10 +80,17 @@ class Detection:
     ids: np.ndarray = field(repr=False)
     reason: str
     image_size: tuple[int, int]
+    square_px: float | None = None
+    sharpness_px: float | None = None
+    method: str = ""
 
 
-def _not_found(name: str, reason: str, size: tuple[int, int]) -> Detection:
-    return Detection(name, False, np.zeros((0, 2)), np.zeros(0, int), reason, size)
+def _not_found(
+    name: str, reason: str, size: tuple[int, int], sharpness_px: float | None = None
+) -> Detection:
+    return Detection(
+        name, False, np.zeros((0, 2)), np.zeros(0, int), reason, size, sharpness_px=sharpness_px
+    )
 
 
 def load_image(path: str | Path) -> np.ndarray:
@@ -114,6 +139,110 @@ def to_uint8(img: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(255 * (a - lo) / (hi - lo)), 0, 255).astype(np.uint8)
 
 
+LOCATE_HALF_MIN_PX = 800
+"""Images at least this large on both sides are searched at half resolution first."""
+
+ROI_MARGIN_SQUARES = 1.5
+"""Margin of the region the accurate finder works in, in imaged squares."""
+
+
+def _sb(gray: np.ndarray, pattern: tuple[int, int], flags: int) -> np.ndarray | None:
+    import cv2
+
+    ok, corners = cv2.findChessboardCornersSB(gray, pattern, flags=flags)
+    n = pattern[0] * pattern[1]
+    if not ok or corners is None or len(corners) != n:
+        return None
+    return corners.reshape(-1, 2).astype(np.float64)
+
+
+def _square_px(corners: np.ndarray, pattern: tuple[int, int]) -> float:
+    grid = corners.reshape(pattern[1], pattern[0], 2)
+    along_x = np.linalg.norm(np.diff(grid, axis=1), axis=-1)
+    along_y = np.linalg.norm(np.diff(grid, axis=0), axis=-1)
+    return float(min(np.median(along_x), np.median(along_y)))
+
+
+def _locate(gray: np.ndarray, pattern: tuple[int, int]) -> tuple[np.ndarray | None, str]:
+    """Where the board is: SB without its (costly) accuracy pass, coarse to fine."""
+    import cv2
+
+    h, w = gray.shape
+    if min(h, w) >= LOCATE_HALF_MIN_PX:
+        half = cv2.resize(gray, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+        c = _sb(half, pattern, 0)
+        if c is not None:
+            # pixel centres at integers: full = 2 half + 0.5
+            return 2.0 * c + 0.5, "located at half resolution"
+    c = _sb(gray, pattern, 0)
+    if c is not None:
+        return c, "located"
+    c = _sb(gray, pattern, cv2.CALIB_CB_EXHAUSTIVE)
+    if c is not None:
+        return c, "located by exhaustive search"
+    c = _sb(gray, pattern, cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE)
+    if c is not None:
+        return c, "located by exhaustive search at double resolution"
+    # equalising the histogram may find a board that the linear image hides; the
+    # corners it gives are only a start, refined on the linear image below
+    flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
+    c = _sb(gray, pattern, flags)
+    if c is not None:
+        return c, "located on the equalised image"
+    return None, ""
+
+
+def _same_grid(c: np.ndarray, located: np.ndarray, square_px: float) -> np.ndarray | None:
+    """``c`` in the located order if it is the located grid (within 0.35 square), else None."""
+    for candidate in (c, c[::-1]):
+        if np.max(np.linalg.norm(candidate - located, axis=1)) < 0.35 * square_px:
+            return candidate
+    return None
+
+
+def _accurate_sb(
+    gray: np.ndarray,
+    pattern: tuple[int, int],
+    located: np.ndarray,
+    exhaustive: bool,
+    image: np.ndarray | None = None,
+) -> tuple[np.ndarray | None, str]:
+    """SB's accuracy pass in a region about the located board (a quarter of the cost).
+
+    A result that is not the located grid (SB can latch on a grid shifted by a
+    square where a board's edge meets a dark background) is refused.
+    """
+    import cv2
+
+    h, w = gray.shape
+    square = _square_px(located, pattern)
+    margin = ROI_MARGIN_SQUARES * square
+    x0, y0 = (int(max(0.0, math.floor(v - margin))) for v in located.min(axis=0))
+    x1 = int(min(w, math.ceil(located[:, 0].max() + margin)))
+    y1 = int(min(h, math.ceil(located[:, 1].max() + margin)))
+    # the region scaled linearly to 8 bits by its own range: a board in a dark corner
+    # of a wide or vignetted frame keeps its grey levels (the whole frame's range
+    # would leave it a few dozen)
+    source = gray if image is None else image
+    roi = to_uint8(np.ascontiguousarray(source[y0:y1, x0:x1]))
+    passes = [(cv2.CALIB_CB_ACCURACY, "SB accuracy pass in the board's region")]
+    if exhaustive:
+        passes = []
+    passes.append(
+        (cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE, "SB exhaustive accuracy pass there")
+    )
+    for flags, what in passes:
+        c = _sb(roi, pattern, flags)
+        if c is not None:
+            c = _same_grid(c + np.array([x0, y0], dtype=np.float64), located, square)
+            if c is not None:
+                return c, what
+    c = _sb(gray, pattern, cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE)
+    if c is not None and (c := _same_grid(c, located, square)) is not None:
+        return c, "SB exhaustive accuracy pass on the whole image"
+    return None, ""
+
+
 def detect_checkerboard(
     image: np.ndarray,
     inner_corners: tuple[int, int],
@@ -121,52 +250,160 @@ def detect_checkerboard(
     name: str = "",
     method: Literal["sb", "subpix"] = "sb",
 ) -> Detection:
-    """Find a checkerboard's inner corners.
+    """Find a checkerboard's inner corners, localised on the linear image.
 
     Parameters
     ----------
     image : ndarray of shape (H, W)
-        Any bit depth.
+        Any bit depth, linear (a tone curve moves no corner of a sharp board, but
+        it does shift those of a blurred one).
     inner_corners : (cols, rows)
     method : {"sb", "subpix"}
-        ``"sb"``: ``findChessboardCornersSB`` with its accuracy flag;
-        ``"subpix"``: ``findChessboardCorners`` refined by ``cornerSubPix``.
+        ``"sb"`` (default): find the board with ``findChessboardCornersSB``
+        (coarse to fine, exhaustive search and then an equalised image only where
+        the plain search fails), then localise the corners with SB's accuracy
+        pass in the board's region of the linear image; where that pass fails,
+        ``cornerSubPix`` on the linear image. ``"subpix"``: the classic
+        ``findChessboardCorners`` refined by ``cornerSubPix`` (15 x 15 px) on the
+        linear image.
+
+    Returns
+    -------
+    Detection
+        With the reason when not found, the square size in px and an edge
+        width (sharpness) figure.
     """
     import cv2
 
     g = to_uint8(image)
     size = (g.shape[1], g.shape[0])
     n = inner_corners[0] * inner_corners[1]
+    corners, how = None, ""
     if method == "sb":
-        ok, corners = cv2.findChessboardCornersSB(
-            g,
-            inner_corners,
-            flags=cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE,
-        )
+        located, found_how = _locate(g, inner_corners)
+        if located is not None:
+            corners, how = _accurate_sb(
+                g, inner_corners, located, "exhaustive" in found_how, image
+            )
+            if corners is None:
+                half = _window_from_squares(located, inner_corners)
+                corners = refine_corners(image, located, half_window_px=half)
+                how = f"cornerSubPix on the linear image ({2 * half + 1} px window)"
+            how = f"{found_how}; {how}"
     elif method == "subpix":
-        ok, corners = cv2.findChessboardCorners(
+        ok, c = cv2.findChessboardCorners(
             g, inner_corners, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         )
-        if ok:
-            corners = refine_corners(g, corners.reshape(-1, 2))
+        if ok and c is not None and len(c) == n:
+            corners = refine_corners(image, c.reshape(-1, 2))
+            how = "classic finder; cornerSubPix on the linear image"
     else:
         raise CamvalError(f"unknown detection method {method!r}; use 'sb' or 'subpix'")
-    if not ok or corners is None or len(corners) != n:
+    if corners is None:
+        return _not_found(name, _why_not_found(g, inner_corners), size, _edge_width_px(g))
+    c = canonical_order(g, corners, inner_corners)
+    sharp = float(cv2.estimateChessboardSharpness(g, inner_corners, c.astype(np.float32))[0][0])
+    square = _square_px(c, inner_corners)
+    if sharp > BLURRED_SQUARE_FRACTION * square:
         return _not_found(
-            name, f"no {inner_corners[0]}x{inner_corners[1]} checkerboard found", size
+            name,
+            f"board too blurred to localise its corners: edges {sharp:.1f} px wide, over "
+            f"{BLURRED_SQUARE_FRACTION:g} of its {square:.0f} px squares",
+            size,
+            sharp,
         )
-    c = canonical_order(g, corners.reshape(-1, 2).astype(np.float64), inner_corners)
-    return Detection(name, True, c, np.arange(n), "", size)
+    return Detection(
+        name,
+        True,
+        c,
+        np.arange(n),
+        "",
+        size,
+        square_px=square,
+        sharpness_px=sharp,
+        method=how,
+    )
 
 
-def refine_corners(gray: np.ndarray, corners_px: np.ndarray) -> np.ndarray:
-    """Refine corner estimates to subpixel positions (``cornerSubPix``, 15 x 15 px window).
+def _edge_width_px(gray: np.ndarray) -> float:
+    """Width (10-90 %) of the image's sharpest edges, px, from contrast over gradient.
+
+    A step of contrast C blurred by a Gaussian of σ has a steepest gradient of
+    C / (σ √(2π)) and a 10-90 % width of 2.56 σ, so width ≈ 1.02 C / gradient.
+    """
+    import cv2
+
+    f = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 0.7)
+    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+    steepest = float(np.percentile(np.hypot(gx, gy), 99.9))
+    lo, hi = np.percentile(f, [1.0, 99.0])
+    if steepest <= 0 or hi <= lo:
+        return math.inf
+    return float(1.02 * (hi - lo) / steepest)
+
+
+BLURRED_SQUARE_FRACTION = 0.4
+"""A board whose edges are wider than this fraction of its squares is refused as blurred
+(the LifeCam webcam's soft images: 0.06-0.16)."""
+
+BLURRED_EDGE_PX = 6.0
+"""An image whose sharpest edges are wider than this (10-90 %, px) is called blurred."""
+
+
+def _why_not_found(gray: np.ndarray, pattern: tuple[int, int]) -> str:
+    """Say why no board of ``pattern`` was found: partial, another size, blur, none."""
+    import cv2
+
+    cols, rows = pattern
+    want = f"{cols}x{rows}"
+    ok, corners, meta = cv2.findChessboardCornersSBWithMeta(
+        gray, (3, 3), cv2.CALIB_CB_LARGER | cv2.CALIB_CB_EXHAUSTIVE
+    )
+    if ok and corners is not None and meta is not None:
+        c = corners.reshape(-1, 2)
+        got_rows, got_cols = meta.shape
+        got = f"{got_cols}x{got_rows}"
+        h, w = gray.shape
+        spacing = float(np.median(np.linalg.norm(np.diff(c, axis=0), axis=-1)))
+        near_edge = (
+            c[:, 0].min() < 1.5 * spacing
+            or c[:, 1].min() < 1.5 * spacing
+            or c[:, 0].max() > w - 1 - 1.5 * spacing
+            or c[:, 1].max() > h - 1 - 1.5 * spacing
+        )
+        if near_edge and got_cols * got_rows < cols * rows:
+            return (
+                f"board partly outside the frame, or not a {want} board: a {got} grid of "
+                "inner corners found, reaching the image edge"
+            )
+        if {got_cols, got_rows} != {cols, rows}:
+            return (
+                f"a checkerboard with {got} inner corners found, not {want}: check the "
+                "target's inner-corner count (or the board is partly hidden)"
+            )
+        return f"no {want} checkerboard found (a grid of its size is seen but not recognised)"
+    width = _edge_width_px(gray)
+    if width > BLURRED_EDGE_PX:
+        return (
+            f"no {want} checkerboard found: the image is blurred (edges about {width:.0f} px wide)"
+        )
+    return f"no {want} checkerboard found in the image"
+
+
+def refine_corners(
+    image: np.ndarray, corners_px: np.ndarray, *, half_window_px: int | None = None
+) -> np.ndarray:
+    """Refine corner estimates to subpixel positions with ``cornerSubPix`` on the image itself.
 
     Parameters
     ----------
-    gray : ndarray of uint8, shape (H, W)
+    image : ndarray of shape (H, W)
+        Any depth; refined in float32, without any remap.
     corners_px : ndarray of shape (N, 2)
         Starting points, pixel centres at integers.
+    half_window_px : int, optional
+        Half size of the search window; default 7 (a 15 x 15 px window).
 
     Returns
     -------
@@ -174,10 +411,17 @@ def refine_corners(gray: np.ndarray, corners_px: np.ndarray) -> np.ndarray:
     """
     import cv2
 
+    half = SUBPIX_HALF_WINDOW_PX if half_window_px is None else (half_window_px, half_window_px)
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
     start = np.ascontiguousarray(corners_px, dtype=np.float32).reshape(-1, 1, 2)
-    out = cv2.cornerSubPix(gray, start, SUBPIX_HALF_WINDOW_PX, (-1, -1), criteria)
+    f = np.ascontiguousarray(image, dtype=np.float32)
+    out = cv2.cornerSubPix(f, start, half, (-1, -1), criteria)
     return out.reshape(-1, 2).astype(np.float64)
+
+
+def _window_from_squares(corners_px: np.ndarray, pattern: tuple[int, int]) -> int:
+    """Half window of 0.2 of the imaged square, 2 to 15 px (curved edges stay out)."""
+    return int(np.clip(round(0.2 * _square_px(corners_px, pattern)), 2, 15))
 
 
 def canonical_order(
@@ -185,26 +429,32 @@ def canonical_order(
 ) -> np.ndarray:
     """Order detected corners as camval's boards are defined.
 
-    The square diagonally before the first corner is black.
+    The square diagonally before the first corner is black, and so is the square
+    diagonally after it (the one between corners 0, 1, cols and cols + 1), whose
+    centre is always inside the image.
 
     OpenCV's two finders can return the same board in opposite orders. A board with
     one odd and one even corner count has a black square at one end of the diagonal
     and a white one at the other, which fixes the order; on a board with both
     counts odd or both even the order stays as found.
     """
-    cols, _ = inner_corners
+    cols, rows = inner_corners
     c = corners
+    if cols < 2 or rows < 2:
+        return c
 
-    def outer(i0: int, step_x: int, step_y: int) -> float:
-        p = c[i0] - 0.5 * (c[i0 + step_x] - c[i0]) - 0.5 * (c[i0 + step_y] - c[i0])
+    def square(i0: int, step_x: int, step_y: int) -> float:
+        p = (c[i0] + c[i0 + step_x] + c[i0 + step_y] + c[i0 + step_x + step_y]) / 4
+        # a patch of a third of the square about its centre
+        r = max(1, int(0.15 * np.linalg.norm(c[i0 + step_x] - c[i0])))
         x, y = round(p[0]), round(p[1])
         h, w = gray.shape
-        if not (1 <= x < w - 1 and 1 <= y < h - 1):
+        if not (r <= x < w - r and r <= y < h - r):
             return np.nan
-        return float(gray[y - 1 : y + 2, x - 1 : x + 2].mean())
+        return float(gray[y - r : y + r + 1, x - r : x + r + 1].mean())
 
-    start = outer(0, 1, cols)
-    end = outer(len(c) - 1, -1, -cols)
+    start = square(0, 1, cols)
+    end = square(len(c) - 1, -1, -cols)
     if np.isfinite(start) and np.isfinite(end) and start > end:
         return c[::-1].copy()
     return c

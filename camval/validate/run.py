@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from camval.calibrate.opencv import CalibrationResult, calibrate_opencv, project_points
+from camval.calibrate.opencv import CalibrationResult, calibrate_opencv
 from camval.calibrate.vignetting import fit_vignetting
 from camval.detect.checkerboard import detect_checkerboard
 from camval.errors import CamvalError
@@ -45,7 +45,11 @@ from camval.validate.compare import (
     distortion_mapping_difference,
     projection_difference,
 )
-from camval.validate.tolerances import DEFAULT_TOLERANCES, load_tolerances
+from camval.validate.tolerances import (
+    CHECK_MODEL_TOLERANCES,
+    DEFAULT_TOLERANCES,
+    load_tolerances,
+)
 
 __all__ = [
     "Comparison",
@@ -553,15 +557,17 @@ def _falloff_comparison(
 def _residual_vectors(
     dets: list, cal: CalibrationResult, board: Checkerboard
 ) -> list[dict[str, Any]]:
-    """Reprojection residuals of the views the calibration used (its poses, in order)."""
-    used = [d for d, v in zip(dets, cal.views, strict=True) if v.rms_px is not None]
+    """Reprojection residuals (model - detection) of the corners the calibration used."""
+    from camval.calibrate.robust import corner_residuals_px
+
+    kept = []
+    for d, v in zip(dets, cal.views, strict=True):
+        keep = ~np.isin(d.ids, v.dropped_corners)
+        kept.append(replace(d, corners_px=d.corners_px[keep], ids=d.ids[keep]))
     out = []
-    for d, r, t in zip(used, cal.rvecs, cal.tvecs, strict=True):
-        proj = project_points(
-            cal.camera_model, board.corners_mm[d.ids], r, t, cal.K, cal.dist, cal.xi
-        )
-        res = proj - d.corners_px
-        out.append({"image": d.image, "uv": d.corners_px.tolist(), "residual": res.tolist()})
+    for d, res in zip(kept, corner_residuals_px(cal, kept, board.corners_mm), strict=True):
+        if res is not None:
+            out.append({"image": d.image, "uv": d.corners_px.tolist(), "residual": (-res).tolist()})
     return out
 
 
@@ -587,7 +593,7 @@ def check_model(
     sensor = SensorModel(width_px=w, height_px=h, pixel_pitch_um=pitch_mm * 1000.0)
     par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number)
     truth = lens_truth(p, par, sensor)
-    tol = load_tolerances(tolerances, p.name)
+    tol = load_tolerances(tolerances, p.name, CHECK_MODEL_TOLERANCES)
     comps, data = _model_comparisons(cam, truth, sensor, tol, None)
     settings = {
         "lens": _lens_provenance(p),
@@ -628,32 +634,20 @@ def compare_real(
     focus_mm, f_number : float, optional
         The lens setting of the captures.
     """
+    from camval.calibrate.robust import calibrate_robust
     from camval.calibrate.vignetting import read_flat_field
-    from camval.detect.checkerboard import detect_charuco, load_image
-    from camval.targets.definitions import CharucoBoard
+    from camval.detect.images import detect_in_images
 
     p = lens if isinstance(lens, Prescription) else load_lens(lens)
     board = load_target(target)
-    if not images:
-        raise CamvalError("no images given")
-    dets, size = [], None
-    for path in images:
-        img = load_image(path)
-        this = (img.shape[1], img.shape[0])
-        if size is not None and this != size:
-            raise CamvalError(f"{path}: image size {this} differs from the first image's {size}")
-        size = this
-        if isinstance(board, CharucoBoard):
-            dets.append(detect_charuco(img, board, name=Path(path).name))
-        else:
-            dets.append(detect_checkerboard(img, board.inner_corners, name=Path(path).name))
+    dets, size = detect_in_images(images, board)
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number)
     truth = lens_truth(p, par, sensor)
     chosen, why = (
         (camera_model, "as asked") if camera_model != "auto" else choose_camera_model(truth, sensor)
     )
-    cal = _calibrate(dets, board.corners_mm, size, chosen, solver)
+    cal = calibrate_robust(dets, board.corners_mm, size, camera_model=chosen, solver=solver)
     tol = load_tolerances(tolerances, p.name)
     comps, data = _model_comparisons(
         CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi), truth, sensor, tol, cal.std

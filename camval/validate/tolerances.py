@@ -16,43 +16,70 @@ from pathlib import Path
 
 from camval.errors import CamvalError
 
-__all__ = ["DEFAULT_TOLERANCES", "TolerancesError", "load_tolerances"]
+__all__ = ["CHECK_MODEL_TOLERANCES", "DEFAULT_TOLERANCES", "TolerancesError", "load_tolerances"]
 
-# name: (tolerance, unit, what it bounds)
+# name: (tolerance, unit, what it bounds). Each default is at most three times the
+# floor that camval validate measures at its defaults (15 views, 1280 x 960 px of
+# 20 um, f/8, 16 spp, seed 0) on the shipped double-Gauss, wide-angle and fisheye,
+# after issue 13's detector; the worst of the three is given with each. The
+# telephoto fails its mapping and projection RMS at defaults (principal point not
+# identifiable from boards that show it little perspective: an open problem).
 DEFAULT_TOLERANCES: dict[str, tuple[float, str, str]] = {
     "focal_length_pct": (
-        0.5,
+        0.5,  # floor 0.185 (fisheye); double-Gauss 0.009, wide 0.050
         "%",
         "|fx / (f_eq / pitch) - 1| and the same for fy (or 3 std, if larger)",
     ),
     "principal_point_px": (
-        5.0,
+        1.2,  # floor 0.40 (double-Gauss); fisheye 0.38, wide 0.29
         "px",
         "distance of (cx, cy) from the optical axis on the sensor (or 3 std)",
     ),
     "distortion_mapping_max_px": (
-        3.0,
+        3.0,  # floor 1.81 (fisheye); double-Gauss 1.23, wide 0.42
         "px",
         "largest radial mapping difference, model vs real chief ray, over the sensor",
     ),
-    "distortion_mapping_rms_px": (0.75, "px", "RMS of that difference"),
+    # floor 0.73 (fisheye); double-Gauss 0.30, wide 0.15
+    "distortion_mapping_rms_px": (1.0, "px", "RMS of that difference"),
     "projection_difference_max_px": (
-        3.0,
+        3.0,  # floor 1.82 (fisheye); double-Gauss 1.40, wide 0.45
         "px",
         "largest pixel difference over a grid, after the best small rotation",
     ),
-    "projection_difference_rms_px": (0.75, "px", "RMS of that difference"),
+    # floor 0.84 (fisheye); double-Gauss 0.22, wide 0.22
+    "projection_difference_rms_px": (1.0, "px", "RMS of that difference"),
     "falloff_max_abs": (
-        0.02,
+        0.01,  # floor 0.0037 (wide); fisheye 0.0029, double-Gauss 0.0021
         "",
         "largest |fitted falloff - relative illumination| (1 = centre signal)",
     ),
-    "reprojection_rms_px": (0.5, "px", "calibration reprojection RMS"),
+    # floor 0.144 (wide); fisheye 0.120, double-Gauss 0.095
+    "reprojection_rms_px": (0.4, "px", "calibration reprojection RMS"),
     "non_centrality_px": (
-        1.0,
+        1.0,  # floor 0.65 (fisheye; boards are placed to keep it under 0.8 of this)
         "px",
         "image shift of the widest field between the nearest and farthest boards from the entrance pupil's movement",
     ),
+}
+
+
+# check-model renders and calibrates nothing: its comparisons carry no calibration
+# noise, only the claimed model's own departure from the prescription (a pinhole5 fit
+# to the double-Gauss's traced mapping departs from it by under 1e-3 px). A claimed
+# model whose focal length is 0.2 % off (1.6 px at the corner of a 1280 x 960 frame)
+# or whose mapping is 1 px off at the sensor corner fails these.
+CHECK_MODEL_TOLERANCES: dict[str, tuple[float, str, str]] = {
+    "focal_length_pct": (0.1, "%", DEFAULT_TOLERANCES["focal_length_pct"][2]),
+    "principal_point_px": (2.0, "px", DEFAULT_TOLERANCES["principal_point_px"][2]),
+    "distortion_mapping_max_px": (0.5, "px", DEFAULT_TOLERANCES["distortion_mapping_max_px"][2]),
+    "distortion_mapping_rms_px": (0.2, "px", "RMS of that difference"),
+    "projection_difference_max_px": (
+        0.5,
+        "px",
+        DEFAULT_TOLERANCES["projection_difference_max_px"][2],
+    ),
+    "projection_difference_rms_px": (0.2, "px", "RMS of that difference"),
 }
 
 
@@ -60,12 +87,17 @@ class TolerancesError(CamvalError, ValueError):
     """A tolerances file that cannot be read or names unknown comparisons."""
 
 
-def load_tolerances(path: str | Path | None, lens_name: str) -> dict[str, float]:
+def load_tolerances(
+    path: str | Path | None,
+    lens_name: str,
+    defaults: dict[str, tuple[float, str, str]] | None = None,
+) -> dict[str, float]:
     """Return the tolerances for one lens.
 
-    Defaults, then the file's ``[tolerances]``, then its ``[lens."NAME"]`` table.
+    Defaults (``DEFAULT_TOLERANCES``, with ``defaults`` over them), then the
+    file's ``[tolerances]``, then its ``[lens."NAME"]`` table.
     """
-    tol = {k: v[0] for k, v in DEFAULT_TOLERANCES.items()}
+    tol = {k: v[0] for k, v in {**DEFAULT_TOLERANCES, **(defaults or {})}.items()}
     if path is None:
         return tol
     p = Path(path)

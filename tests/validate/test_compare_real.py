@@ -85,26 +85,30 @@ def test_compare_real_calibration_against_plain_opencv(real, plain):
     assert len(plain["found"]) == 14
     assert plain["rms"] == pytest.approx(0.220, abs=0.005)
     assert plain["K"][0, 0] == pytest.approx(709.3, abs=0.5)
-    # camval finds 13 (misses img13.png) with a reprojection RMS of 0.306 px against plain
-    # OpenCV's 0.220: its finder adds CALIB_CB_NORMALIZE_IMAGE, which moves the corners by
-    # 0.31 px RMS (up to 1.4 px) and fx, fy by +0.75 %, cy by +3.4 px (issue 13). The bounds
-    # hold today's gap, not equality; tighten them when issue 13 is fixed.
+    # issue 13's figures: at least as many boards, RMS no worse, fx within 1 %. Measured:
+    # 14 of 14, RMS 0.208 px (one corner at 1.95 px dropped as an outlier; 0.215 px with
+    # it) against 0.220, fx 708.1 against 709.3 (-0.17 %)
     found = [name for name, v in views.items() if v["found"]]
-    assert len(found) >= 13 and set(found) <= set(plain["found"])
-    # corner by corner (a 10 x 10 board's order is ambiguous: either end first). Today:
-    # mean offset (-0.05, 0.01) px, RMS 0.31 px; a half-pixel convention slip gives 0.5
+    assert len(found) >= len(plain["found"]) and set(found) == set(plain["found"])
+    assert cal["rms_px"] <= plain["rms"]
+    assert [n for n in cal["notes"] if "dropped" in n] == [
+        "img0.png: corner(s) 64 (1.95 px) dropped, beyond 8 sigma (0.927 px)"
+    ]
+    # corner by corner (a 10 x 10 board's order is ambiguous: either end first): both
+    # finders localise with SB's accuracy pass, camval in the board's region only
     diff = []
     for u in real.data["residuals"]:
         a, b = np.array(u["uv"]), plain["found"][u["image"]].reshape(-1, 2)
+        if len(a) < len(b):  # the dropped corner
+            continue
         diff.append(min(a - b, a - b[::-1], key=lambda d: np.abs(d).max()))
     diff = np.concatenate(diff)
-    assert np.hypot(*diff.mean(axis=0)) <= 0.15
-    assert np.sqrt(np.mean(np.sum(diff**2, axis=1))) <= 0.45
-    assert cal["rms_px"] <= 1.5 * plain["rms"]
+    assert np.hypot(*diff.mean(axis=0)) <= 0.02
+    assert np.sqrt(np.mean(np.sum(diff**2, axis=1))) <= 0.1
     K = plain["K"]
     assert abs(cal["fx"] / K[0, 0] - 1) <= 0.010
     assert abs(cal["fy"] / K[1, 1] - 1) <= 0.010
-    assert np.hypot(cal["cx"] - K[0, 2], cal["cy"] - K[1, 2]) <= 5.0
+    assert np.hypot(cal["cx"] - K[0, 2], cal["cy"] - K[1, 2]) <= 2.0
 
 
 def test_compare_real_calibrates_its_own_corners_as_opencv_does(real, plain):
@@ -113,8 +117,10 @@ def test_compare_real_calibrates_its_own_corners_as_opencv_does(real, plain):
     used = real.data["residuals"]
     assert len(used) == sum(v["found"] for v in real.settings["calibration"]["views"])
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    views = [v for v in real.settings["calibration"]["views"] if v["rms_px"] is not None]
+    obj = [np.delete(plain["obj"], v["dropped_corners"], axis=0) for v in views]
     rms, K, _, _, _ = cv2.calibrateCamera(
-        [plain["obj"]] * len(used),
+        obj,
         [np.array(u["uv"], np.float32) for u in used],
         (640, 480),
         None,
@@ -214,13 +220,12 @@ def test_compare_real_cli_bad_input(checkerboard_dir, board, tmp_path, capsys):
     (tmp_path / "empty").mkdir()
     fails(tmp_path / "empty", board, "no images")
     fails(checkerboard_dir, tmp_path / "nosuch.toml", "nosuch.toml", "no such file")
-    # a wrong board size (20 x 20 fails fast; one image keeps it short): no board found.
-    # The message counts the views but names neither the board nor the image (reported;
-    # asserted as it is today)
+    # a wrong board size (one image keeps it short): the message names the image, the
+    # grid it saw and the grid the target says
     one = tmp_path / "one"
     one.mkdir()
     shutil.copy(checkerboard_dir / "img0.png", one / "img0.png")
-    fails(one, board_toml(tmp_path / "b20.toml", (20, 20)), "only 0 view(s)", "at least 3")
+    fails(one, board_toml(tmp_path / "b20.toml", (20, 20)), "img0.png", "10x10", "20x20")
     # images of different sizes: the odd one out is named
     mixed = tmp_path / "mixed"
     mixed.mkdir()

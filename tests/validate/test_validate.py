@@ -17,20 +17,22 @@ from camval.validate.run import check_model, validate
 SCHEMA = Path(__file__).resolve().parents[2] / "camval" / "report" / "schema.json"
 
 
-# Quality of the default double-Gauss run (seed 0), measured: fx 0.008 %, fy 0.057 %,
-# principal point 1.31 px, mapping max 0.44 / RMS 0.098 px, projection max 0.85 / RMS
-# 0.23 px, reprojection 0.12 px, non-centrality 0.052 px, falloff 0.0021. A 0.4 % focal
-# bias (fx, fy of that calibration x or / 1.004; 0.4 % of the 800 px half diagonal is
-# 3.2 px) gives focal 0.39-0.46 %, mapping max 2.8-3.6 / RMS 1.7-1.9 px, projection max
-# 2.7-4.0 / RMS 1.7-2.1 px: each bound is 2-4x the measured value and below those.
+# Quality of the default double-Gauss run (seed 0), measured with issue 13's detector:
+# fx 0.009 %, fy 0.001 %, principal point 0.40 px, mapping max 1.23 / RMS 0.30 px,
+# projection max 1.40 / RMS 0.22 px, reprojection 0.095 px, non-centrality 0.052 px,
+# falloff 0.0021 (with the previous detector: mapping max 0.44 / RMS 0.098, projection
+# 0.85 / 0.23, reprojection 0.12). A 0.4 % focal bias (fx, fy x or / 1.004; 0.4 % of
+# the 800 px half diagonal is 3.2 px) gives focal 0.39-0.46 %, mapping max 2.8-3.6 /
+# RMS 1.7-1.9 px, projection max 2.7-4.0 / RMS 1.7-2.1 px: each bound is above the
+# measured value and below those.
 DEFAULT_QUALITY = {
     "focal_length_fx": 0.2,  # %; the calibration's std of fx is 0.053 %
     "focal_length_fy": 0.2,
-    # std of (cx, cy) is (3.0, 1.9) px and a focal bias leaves it: the plain tolerance,
-    # without the 3-std widening (10.7 px here)
+    # std of (cx, cy) is (3.0, 1.9) px and a focal bias leaves it: 5 px, without the
+    # 3-std widening
     "principal_point": 5.0,
-    "distortion_mapping_max": 1.2,
-    "distortion_mapping_rms": 0.3,
+    "distortion_mapping_max": 2.0,
+    "distortion_mapping_rms": 0.6,
     "projection_difference_max": 2.0,
     "projection_difference_rms": 0.6,
     "reprojection_rms": 0.25,  # corner noise (a focal bias is absorbed by fx)
@@ -116,8 +118,19 @@ def test_check_model_names_the_failing_comparison(dgauss_default, tmp_path):
     size, pitch = tuple(cal["image_size"]), dgauss_default.settings["pixel_pitch_mm"]
     K[0, 2], K[1, 2] = (size[0] - 1) / 2, (size[1] - 1) / 2
     focus = dgauss_default.settings["focus_mm"]
+    # a calibrated model carries its calibration's noise (mapping max ~0.5 px here):
+    # held to validate's tolerances, which budget for it, not to check-model's own
+    from camval.validate.tolerances import DEFAULT_TOLERANCES
+
+    budget = tmp_path / "validate_tolerances.toml"
+    budget.write_text(
+        "[tolerances]\n" + "".join(f"{k} = {v[0]}\n" for k, v in DEFAULT_TOLERANCES.items())
+    )
     good = check_model(
-        "dgauss.50mm", claimed_yaml(tmp_path / "good.yaml", K, dist, size, pitch), focus_mm=focus
+        "dgauss.50mm",
+        claimed_yaml(tmp_path / "good.yaml", K, dist, size, pitch),
+        focus_mm=focus,
+        tolerances=budget,
     )
     assert good.passed, [c.name for c in good.comparisons if not c.passed]
     long = K.copy()
@@ -153,15 +166,16 @@ def test_check_model_names_the_failing_comparison(dgauss_default, tmp_path):
     assert main(["check-model", "dgauss.50mm", "--claimed", str(tmp_path / "missing.yaml")]) == 2
 
 
-# check-model's documented default tolerances (camval/validate/tolerances.py, README)
+# check-model's documented default tolerances (camval/validate/tolerances.py, README):
+# its own, tighter than validate's (it calibrates nothing, so carries no calibration noise)
 CHECK_TOLERANCES = {
-    "focal_length_fx": 0.5,
-    "focal_length_fy": 0.5,
-    "principal_point": 5.0,
-    "distortion_mapping_max": 3.0,
-    "distortion_mapping_rms": 0.75,
-    "projection_difference_max": 3.0,
-    "projection_difference_rms": 0.75,
+    "focal_length_fx": 0.1,
+    "focal_length_fy": 0.1,
+    "principal_point": 2.0,
+    "distortion_mapping_max": 0.5,
+    "distortion_mapping_rms": 0.2,
+    "projection_difference_max": 0.5,
+    "projection_difference_rms": 0.2,
 }
 
 
@@ -206,25 +220,36 @@ def test_check_model_tolerances_hold_at_their_edges(tmp_path):
 
     # fx out and fy in, then the reverse (an axis mixed up fails); the principal point
     # along a diagonal (a distance from one coordinate alone fails)
+    f_pct, pp_px = CHECK_TOLERANCES["focal_length_fx"], CHECK_TOLERANCES["principal_point"]
     for q_x, q_y, q_pp in ((1.3, 0.7, 1.3), (0.7, 1.3, 0.7)):
-        _, c = check(f"focal{q_x}", 1 + q_x * 0.005, 1 + q_y * 0.005, q_pp * 5.0)
-        at(c["focal_length_fx"], q_x * 0.5, q_x)
-        at(c["focal_length_fy"], q_y * 0.5, q_y)
-        at(c["principal_point"], q_pp * 5.0, q_pp)
+        _, c = check(f"focal{q_x}", 1 + q_x * f_pct / 100, 1 + q_y * f_pct / 100, q_pp * pp_px)
+        at(c["focal_length_fx"], q_x * f_pct, q_x)
+        at(c["focal_length_fy"], q_y * f_pct, q_y)
+        at(c["principal_point"], q_pp * pp_px, q_pp)
+    # issue 13: a focal length 0.2 % off, or a mapping 1 px off at the sensor corner,
+    # fails check-model at its defaults
+    r, c = check("focal0.2pct", 1.002, 1.002)
+    assert not r.passed and not c["focal_length_fx"].passed
+    r, c = check("corner1px", 1 + 1.0 / 800, 1 + 1.0 / 800)
+    assert not r.passed and not c["distortion_mapping_max"].passed
     # a focal scale s moves every pixel radially by s times its radius, which no rotation
     # takes back: max s x 799.3 px at the grid's corner, RMS s x 461.5 px over the sensor;
     # the mapping out to the 800 px half diagonal: max s x 800, RMS s x 800 / sqrt(3).
     # 5 %: the comparisons' own sampling (grid, field angles) against these continua
     corner = np.hypot((w - 1) / 2, (h - 1) / 2)
     rms_radius = np.sqrt(((w - 1) ** 2 + (h - 1) ** 2) / 12)
+    p_max, p_rms = (
+        CHECK_TOLERANCES["projection_difference_max"],
+        CHECK_TOLERANCES["projection_difference_rms"],
+    )
     for q in (0.7, 1.3):
-        s = q * 3.0 / corner
+        s = q * p_max / corner
         _, c = check(f"max{q}", 1 + s, 1 + s)
-        at(c["projection_difference_max"], q * 3.0, q, rel=0.05)
+        at(c["projection_difference_max"], q * p_max, q, rel=0.05)
         at(c["distortion_mapping_max"], s * 800, q, rel=0.05)
-        s = q * 0.75 / rms_radius
+        s = q * p_rms / rms_radius
         r, c = check(f"rms{q}", 1 + s, 1 + s)
-        at(c["projection_difference_rms"], q * 0.75, q, rel=0.05)
+        at(c["projection_difference_rms"], q * p_rms, q, rel=0.05)
         at(c["distortion_mapping_rms"], s * 800 / np.sqrt(3), q, rel=0.05)
         # the RMS controls keep the maxima in: at 0.7x the whole model passes
         assert c["projection_difference_max"].passed and c["distortion_mapping_max"].passed

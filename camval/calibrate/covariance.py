@@ -1,0 +1,106 @@
+"""The covariance of a calibration's intrinsics, from the Jacobian of every residual.
+
+OpenCV reports per-parameter standard deviations only (none for the fisheye
+model), from the pseudo-inverse of an unscaled ``JᵀJ``. This module builds the
+full Jacobian of the reprojection residuals with respect to the intrinsics and
+every view's pose (OpenCV's own analytic derivatives, ``projectPoints``), scales
+its columns to unit norm, and inverts by SVD: ``Σ = σ² (JᵀJ)⁻¹`` with
+``σ² = SSE / (m - n)``, the intrinsic block of it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from camval.calibrate.opencv import CalibrationError, CalibrationResult
+from camval.detect.checkerboard import Detection
+
+__all__ = ["intrinsic_covariance", "intrinsic_names", "intrinsic_vector", "with_intrinsics"]
+
+
+def intrinsic_names(result: CalibrationResult) -> list[str]:
+    """Names of the intrinsics in the order of :func:`intrinsic_vector`."""
+    if result.camera_model == "fisheye":
+        return ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"]
+    from camval.calibrate.opencv import _INTRINSIC_NAMES
+
+    return _INTRINSIC_NAMES[: 4 + len(result.dist)]
+
+
+def intrinsic_vector(result: CalibrationResult) -> np.ndarray:
+    """``(fx, fy, cx, cy, dist...)``, shape (4 + D,)."""
+    return np.concatenate([[result.fx, result.fy, result.cx, result.cy], result.dist])
+
+
+def with_intrinsics(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(K, dist)`` from an intrinsic vector."""
+    K = np.array([[theta[0], 0.0, theta[2]], [0.0, theta[1], theta[3]], [0.0, 0.0, 1.0]])
+    return K, np.asarray(theta[4:], dtype=np.float64)
+
+
+def intrinsic_covariance(
+    result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
+) -> np.ndarray:
+    """Covariance of the intrinsics, shape (4 + D, 4 + D), in :func:`intrinsic_names` order.
+
+    Parameters
+    ----------
+    result : CalibrationResult
+        A pinhole-family or fisheye calibration (not omnidir).
+    detections : list of Detection
+        The detections it was made from, one per entry of ``result.views``; the
+        corners a robust calibration dropped (``ViewResult.dropped_corners``) are
+        left out here too.
+    corners_mm : ndarray of shape (N, 3)
+    """
+    import cv2
+
+    if result.camera_model == "omnidir":
+        raise CalibrationError("the covariance is computed for pinhole and fisheye models only")
+    nd = len(result.dist)
+    ni = 4 + nd
+    used = []
+    for d, v in zip(detections, result.views, strict=True):
+        if v.rms_px is not None:
+            keep = ~np.isin(d.ids, v.dropped_corners)
+            used.append((d.ids[keep], d.corners_px[keep]))
+    nv = len(used)
+    blocks, residuals = [], []
+    for k, ((ids, uv), r, t) in enumerate(zip(used, result.rvecs, result.tvecs, strict=True)):
+        obj = np.ascontiguousarray(corners_mm[ids], dtype=np.float64)
+        rows = np.zeros((2 * len(obj), ni + 6 * nv))
+        if result.camera_model == "fisheye":
+            p, jac = cv2.fisheye.projectPoints(
+                obj.reshape(-1, 1, 3),
+                np.asarray(r, float),
+                np.asarray(t, float),
+                result.K,
+                result.dist,
+            )
+            # columns: f (2), c (2), k (4), rvec (3), tvec (3), alpha (1, fixed)
+            rows[:, :ni] = jac[:, :8]
+            rows[:, ni + 6 * k : ni + 6 * k + 6] = jac[:, 8:14]
+        else:
+            p, jac = cv2.projectPoints(
+                obj, np.asarray(r, float), np.asarray(t, float), result.K, result.dist
+            )
+            # columns: rvec (3), tvec (3), f (2), c (2), dist (all of OpenCV's 14)
+            rows[:, :4] = jac[:, 6:10]
+            rows[:, 4:ni] = jac[:, 10 : 10 + nd]
+            rows[:, ni + 6 * k : ni + 6 * k + 6] = jac[:, :6]
+        blocks.append(rows)
+        residuals.append((p.reshape(-1, 2) - uv).ravel())
+    J = np.concatenate(blocks)
+    res = np.concatenate(residuals)
+    m, n = J.shape
+    if m <= n:
+        raise CalibrationError(f"{m} residuals cannot determine {n} parameters")
+    sigma2 = float(res @ res) / (m - n)
+    scale = np.linalg.norm(J, axis=0)
+    scale[scale == 0] = 1.0
+    Js = J / scale
+    _, s, vt = np.linalg.svd(Js, full_matrices=False)
+    keep_s = s > s[0] * 1e-12
+    inv = (vt[keep_s].T / s[keep_s] ** 2) @ vt[keep_s]
+    cov = sigma2 * inv / np.outer(scale, scale)
+    return cov[:ni, :ni]
