@@ -282,9 +282,7 @@ def detect_checkerboard(
     if method == "sb":
         located, found_how = _locate(g, inner_corners)
         if located is not None:
-            corners, how = _accurate_sb(
-                g, inner_corners, located, "exhaustive" in found_how, image
-            )
+            corners, how = _accurate_sb(g, inner_corners, located, "exhaustive" in found_how, image)
             if corners is None:
                 half = _window_from_squares(located, inner_corners)
                 corners = refine_corners(image, located, half_window_px=half)
