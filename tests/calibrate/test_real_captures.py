@@ -270,3 +270,32 @@ def test_cli_cross_validate_writes_its_json_key(tmp_path, capsys, checker_target
     assert main([*few, "--cross-validate"]) == 2
     assert "at least 6 views" in capsys.readouterr().err
     assert not (tmp_path / "f").exists()
+
+
+def test_a_view_the_solver_fails_on_is_found_named_and_dropped(monkeypatch):
+    # OpenCV 5.1's fisheye solver survives the degenerate views we can make; the
+    # search for the view it fails on is tested with a solver that fails on one view
+    import camval.calibrate.opencv as ocv
+
+    K = np.array([[500.0, 0, 639.5], [0, 500.0, 479.5], [0, 0, 1]])
+    board, dets = synthetic_views(K, np.array([0.05, -0.01, 0.002, -0.0005]), fisheye=True)
+    poison = dets[5].corners_px
+    real_solve = ocv._solve
+
+    def solve(camera_model, obj, img, image_size, fix_aspect):
+        if any(np.array_equal(p, poison) for p in img):
+            raise ocv._SolverFailure("0 <= _rowRange.start && _rowRange.start <= _rowRange.end")
+        return real_solve(camera_model, obj, img, image_size, fix_aspect)
+
+    monkeypatch.setattr(ocv, "_solve", solve)
+    r = calibrate_robust(dets, board.corners_mm, (1280, 960), camera_model="fisheye")
+    assert r.views[5].rms_px is None and "ill-conditioned view dropped" in r.views[5].reason
+    assert r.notes == (f"{dets[5].image}: {r.views[5].reason}",)
+    assert "_rowRange" not in " ".join(r.notes)
+    # a failure no single view explains: a clear error naming the views, no OpenCV text
+    monkeypatch.setattr(
+        ocv, "_solve", lambda *a: (_ for _ in ()).throw(ocv._SolverFailure("assertion"))
+    )
+    with pytest.raises(ocv.CalibrationError, match="no single view is to blame") as exc:
+        calibrate_robust(dets, board.corners_mm, (1280, 960), camera_model="fisheye")
+    assert "assertion" not in str(exc.value) and "view_00.png" in str(exc.value)
