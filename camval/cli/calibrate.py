@@ -62,27 +62,13 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     target = load_target(args.target)
     detections, size = detect_in_images(args.images, target, method=args.detector)
-    result = calibrate_robust(
-        detections,
-        target.corners_mm,
-        size,
-        camera_model=args.camera_model,
-        solver=args.solver,
-        device=args.device,
-    )
+    how = {"camera_model": args.camera_model, "solver": args.solver, "device": args.device}
+    result = calibrate_robust(detections, target.corners_mm, size, **how)
     extra = {}
     if args.cross_validate:
         from camval.calibrate.crossval import cross_validate
 
-        cv = cross_validate(
-            detections,
-            target.corners_mm,
-            size,
-            camera_model=args.camera_model,
-            solver=args.solver,
-            device=args.device,
-            seed=args.seed,
-        )
+        cv = cross_validate(detections, target.corners_mm, size, seed=args.seed, **how)
         extra["cross_validation"] = cv.as_dict()
     pitch = None if args.pixel_um is None else args.pixel_um / 1000.0
     yaml_path, json_path = write_calibration(

@@ -146,31 +146,15 @@ def test_images_without_a_usable_board_say_why(checker_target):
 
 
 def synthetic_views(K, dist, *, fisheye, seed=1, noise=0.05):
-    from camval.targets.poses import generate_poses
+    """Projected corners with noise (test_opencv's generator), named view_NN.png."""
+    from tests.calibrate.test_opencv import BOARD, fisheye_poses, synthetic
 
-    board = load_target("checkerboard_9x6_20mm")
-    f_mm = 10 if fisheye else 52
-    poses = generate_poses(
-        board,
-        count=12,
-        distance_mm=300 if fisheye else 700,
-        f_eq_mm=f_mm,
-        sensor_size_mm=(25.6, 19.2),
-        seed=seed,
-    )
-    rng = np.random.default_rng(seed)
-    dets = []
-    for k, p in enumerate(poses):
-        rvec, _ = cv2.Rodrigues(p.R)
-        if fisheye:
-            proj, _ = cv2.fisheye.projectPoints(
-                board.corners_mm.reshape(-1, 1, 3), rvec, p.t_mm, K, dist
-            )
-        else:
-            proj, _ = cv2.projectPoints(board.corners_mm, rvec, p.t_mm, K, dist)
-        pts = proj.reshape(-1, 2) + rng.normal(0, noise, (54, 2))
-        dets.append(Detection(f"view_{k:02d}.png", True, pts, np.arange(54), "", (1280, 960)))
-    return board, dets
+    poses = fisheye_poses()[:12] if fisheye else None
+    dets = synthetic(K, dist, n=12, noise=noise, seed=seed, fisheye=fisheye, poses=poses)
+    return BOARD, [
+        Detection(f"view_{k:02d}.png", True, d.corners_px, d.ids, "", (1280, 960))
+        for k, d in enumerate(dets)
+    ]
 
 
 @pytest.mark.parametrize("solver", ["opencv", "torch"])
