@@ -132,11 +132,14 @@ def to_uint8(img: np.ndarray) -> np.ndarray:
     """Scale an image of any depth to uint8 between its 0.5 and 99.5 percentiles."""
     if img.dtype == np.uint8:
         return img
-    a = img.astype(np.float64)
-    lo, hi = np.percentile(a, [0.5, 99.5])
+    a = np.asarray(img)
+    # the percentiles of a large image from every other row and column (the same
+    # to a fraction of a grey level, a quarter of the cost)
+    sample = a[::2, ::2] if a.ndim == 2 and a.size > 250_000 else a
+    lo, hi = (float(v) for v in np.percentile(sample, [0.5, 99.5]))
     if hi <= lo:
         return np.zeros(a.shape, np.uint8)
-    return np.clip(np.rint(255 * (a - lo) / (hi - lo)), 0, 255).astype(np.uint8)
+    return np.clip(np.rint(255 * (a.astype(np.float64) - lo) / (hi - lo)), 0, 255).astype(np.uint8)
 
 
 LOCATE_HALF_MIN_PX = 800
