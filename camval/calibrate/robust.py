@@ -29,8 +29,9 @@ from camval.calibrate.opencv import (
     project_points,
 )
 from camval.detect.checkerboard import Detection
+from camval.errors import CamvalError
 
-__all__ = ["calibrate_robust", "corner_residuals_px"]
+__all__ = ["calibrate_once", "calibrate_robust", "corner_residuals_px"]
 
 CORNER_SIGMA = 8.0
 """Corners with residuals beyond this many σ (per axis) are outliers (Gaussian noise
@@ -41,21 +42,31 @@ MAX_CORNER_FRACTION = 0.02
 """At most this fraction of all corners may be dropped as outliers."""
 
 
-def _solve(
+def calibrate_once(
     detections: list[Detection],
     corners_mm: np.ndarray,
     image_size: tuple[int, int],
-    camera_model: CameraModel,
-    solver: str,
-    device: str,
+    *,
+    camera_model: CameraModel = "pinhole5",
+    solver: str = "opencv",
+    device: str = "cpu",
 ) -> CalibrationResult:
+    """One solve with OpenCV or camval's torch solver; views carry their detection figures."""
     if solver == "torch":
         from camval.calibrate.torch_solver import calibrate_torch
 
-        return calibrate_torch(
+        result = calibrate_torch(
             detections, corners_mm, image_size, camera_model=camera_model, device=device
         )
-    return calibrate_opencv(detections, corners_mm, image_size, camera_model=camera_model)
+    elif solver == "opencv":
+        result = calibrate_opencv(detections, corners_mm, image_size, camera_model=camera_model)
+    else:
+        raise CamvalError(f"unknown solver {solver!r}; use 'opencv' or 'torch'")
+    views = [
+        replace(v, square_px=d.square_px, sharpness_px=d.sharpness_px)
+        for v, d in zip(result.views, detections, strict=True)
+    ]
+    return replace(result, views=views)
 
 
 def corner_residuals_px(
@@ -112,7 +123,9 @@ def calibrate_robust(
     """
     dets = list(detections)
     notes: list[str] = []
-    result = _solve(dets, corners_mm, image_size, camera_model, solver, device)
+    result = calibrate_once(
+        dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
+    )
     notes.extend(result.notes)
 
     # corners far beyond the residual spread
@@ -145,7 +158,9 @@ def calibrate_robust(
                 f"({limit:.3f} px)"
             )
             dets[k] = replace(dets[k], corners_px=dets[k].corners_px[~far], ids=dets[k].ids[~far])
-        result = _solve(dets, corners_mm, image_size, camera_model, solver, device)
+        result = calibrate_once(
+            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
+        )
 
     # views far above the others: dropped, if at least three views remain
     bad = [k for k, v in enumerate(result.views) if v.outlier and v.rms_px is not None]
@@ -161,7 +176,9 @@ def calibrate_robust(
             dropped_views[k] = why
             notes.append(f"{dets[k].image}: {why}")
             dets[k] = replace(dets[k], found=False, reason=why)
-        result = _solve(dets, corners_mm, image_size, camera_model, solver, device)
+        result = calibrate_once(
+            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
+        )
 
     views = []
     for k, v in enumerate(result.views):

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from camval.calibrate.opencv import CalibrationResult, calibrate_opencv
+from camval.calibrate.opencv import CalibrationResult
 from camval.calibrate.vignetting import fit_vignetting
 from camval.detect.checkerboard import detect_checkerboard
 from camval.errors import CamvalError
@@ -482,14 +482,10 @@ def _central_poses(
 def _calibrate(
     dets: list, corners_mm: np.ndarray, size: tuple[int, int], camera_model: str, solver: str
 ) -> CalibrationResult:
-    """Calibrate with the chosen solver."""
-    if solver == "torch":
-        from camval.calibrate.torch_solver import calibrate_torch
+    """Calibrate with the chosen solver (one solve: renders have no outliers to drop)."""
+    from camval.calibrate.robust import calibrate_once
 
-        return calibrate_torch(dets, corners_mm, size, camera_model=camera_model)
-    if solver != "opencv":
-        raise CamvalError(f"unknown solver {solver!r}; use 'opencv' or 'torch'")
-    return calibrate_opencv(dets, corners_mm, size, camera_model=camera_model)
+    return calibrate_once(dets, corners_mm, size, camera_model=camera_model, solver=solver)
 
 
 def _falloff_comparison(
