@@ -201,7 +201,13 @@ def calibrate_torch(
     m, n = r.numel(), theta.numel()
     J = torch.func.jacfwd(residual)(theta)
     sigma2 = cost / max(m - n, 1)
-    cov = sigma2 * torch.linalg.pinv(J.T @ J)
+    # columns scaled to unit norm before the pseudo-inverse: an unscaled JᵀJ of a
+    # rational model reaches condition numbers of 1e20, and pinv then drops directions
+    # that only the scale made weak
+    scale = torch.linalg.vector_norm(J, dim=0)
+    scale = torch.where(scale > 0, scale, torch.ones_like(scale))
+    Js = J / scale
+    cov = sigma2 * torch.linalg.pinv(Js.T @ Js) / torch.outer(scale, scale)
     p = theta.detach().cpu().numpy()
     std_all = np.sqrt(np.clip(np.diag(cov.detach().cpu().numpy()), 0, None))
     K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
