@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from camval.calibrate.opencv import CalibrationError, CalibrationResult
+from camval.calibrate.opencv import CalibrationError, CalibrationResult, corners_used
 from camval.detect.checkerboard import Detection
 
 __all__ = ["intrinsic_covariance", "intrinsic_names", "intrinsic_vector", "with_intrinsics"]
@@ -59,15 +59,11 @@ def intrinsic_covariance(
         raise CalibrationError("the covariance is computed for pinhole and fisheye models only")
     nd = len(result.dist)
     ni = 4 + nd
-    used = []
-    for d, v in zip(detections, result.views, strict=True):
-        if v.rms_px is not None:
-            keep = ~np.isin(d.ids, v.dropped_corners)
-            used.append((d.ids[keep], d.corners_px[keep]))
+    used = [d for d in corners_used(detections, result) if d is not None]
     nv = len(used)
     blocks, residuals = [], []
-    for k, ((ids, uv), r, t) in enumerate(zip(used, result.rvecs, result.tvecs, strict=True)):
-        obj = np.ascontiguousarray(corners_mm[ids], dtype=np.float64)
+    for k, (d, r, t) in enumerate(zip(used, result.rvecs, result.tvecs, strict=True)):
+        obj = np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64)
         rows = np.zeros((2 * len(obj), ni + 6 * nv))
         if result.camera_model == "fisheye":
             p, jac = cv2.fisheye.projectPoints(
@@ -89,7 +85,7 @@ def intrinsic_covariance(
             rows[:, 4:ni] = jac[:, 10 : 10 + nd]
             rows[:, ni + 6 * k : ni + 6 * k + 6] = jac[:, :6]
         blocks.append(rows)
-        residuals.append((p.reshape(-1, 2) - uv).ravel())
+        residuals.append((p.reshape(-1, 2) - d.corners_px).ravel())
     J = np.concatenate(blocks)
     res = np.concatenate(residuals)
     m, n = J.shape

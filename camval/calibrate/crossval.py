@@ -143,6 +143,8 @@ def cross_validate(
     CalibrationError
         Fewer than six usable views (three a half), or the omnidirectional model.
     """
+    import cv2
+
     if camera_model == "omnidir":
         raise CalibrationError("--cross-validate supports the pinhole models and fisheye")
     used, _ = usable_views(detections)
@@ -178,19 +180,17 @@ def cross_validate(
             "the two halves' models do not invert over half of the image: the views "
             "do not reach far enough into the frame for this model"
         )
-    import cv2
-
     length = np.hypot(*diff[ok].T)
-    predicted = _predicted_rms(camera_model, pix[ok], ta, tb, rvec, fa, da, fb, db, corners_mm)
     hull = cv2.convexHull(np.concatenate([d.corners_px for d in used]).astype(np.float32))
     inside = np.array(
         [cv2.pointPolygonTest(hull, (float(x), float(y)), False) >= 0 for x, y in pix[ok]]
     )
     if inside.sum() < 4:
         raise CalibrationError("the boards cover too little of the image to cross-validate")
-    covered = _predicted_rms(
-        camera_model, pix[ok][inside], ta, tb, rvec, fa, da, fb, db, corners_mm
-    )
+    G, J_rot = _prediction(camera_model, pix[ok], ta, tb, rvec, fa, da, fb, db, corners_mm)
+    predicted = _rms_less_rotation(G, J_rot)
+    rows = np.repeat(inside, 2)  # x and y of each grid point
+    covered = _rms_less_rotation(G[rows], J_rot[rows])
     return CrossValidation(
         rms_px=float(np.sqrt(np.mean(length**2))),
         max_px=float(length.max()),
@@ -215,7 +215,7 @@ def _jacobian(fn, x: np.ndarray, rel: float = 1e-6) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def _predicted_rms(
+def _prediction(
     model: str,
     pix: np.ndarray,
     ta: np.ndarray,
@@ -226,11 +226,12 @@ def _predicted_rms(
     fb: CalibrationResult,
     db: list[Detection],
     corners_mm: np.ndarray,
-) -> float:
-    """RMS of the difference that the halves' intrinsic covariances predict (first order).
+) -> tuple[np.ndarray, np.ndarray]:
+    """First-order spread of the difference, and its change with the frames' rotation.
 
-    Each half's covariance is carried through the comparison; the part a rotation
-    between the frames can take up is projected out, as the comparison refits it.
+    Returns ``G`` of shape (2 N, P), each half's intrinsic covariance carried
+    through the comparison (``G Gᵀ`` is the difference's covariance), and
+    ``J_rot`` of shape (2 N, 3), the difference's derivative in the rotation.
     """
     parts = []
     for theta, fit, dets, fn in (
@@ -241,7 +242,11 @@ def _predicted_rms(
         vals, vecs = np.linalg.eigh(cov)
         root = vecs * np.sqrt(np.clip(vals, 0.0, None))
         parts.append(_jacobian(fn, theta) @ root)
-    G = np.concatenate(parts, axis=1)
     J_rot = _jacobian(lambda r: _difference(model, pix, ta, tb, r), rvec)
+    return np.concatenate(parts, axis=1), J_rot
+
+
+def _rms_less_rotation(G: np.ndarray, J_rot: np.ndarray) -> float:
+    """Predicted RMS over the points of ``G`` once the rotation the comparison refits is out."""
     Q_G = G - J_rot @ np.linalg.lstsq(J_rot, G, rcond=None)[0]
-    return float(np.sqrt(np.sum(Q_G**2) / len(pix)))
+    return float(np.sqrt(np.sum(Q_G**2) / (len(G) // 2)))

@@ -13,7 +13,7 @@ OpenCV's order, reprojection RMS, per-parameter standard deviations
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -27,6 +27,7 @@ __all__ = [
     "CalibrationResult",
     "ViewResult",
     "calibrate_opencv",
+    "corners_used",
     "project_points",
     "usable_views",
 ]
@@ -226,6 +227,24 @@ def _not_enough_views(used: int, detections: list[Detection]) -> CalibrationErro
         f"only {used} of {len(detections)} view(s) with a detected board; calibration needs at "
         f"least 3 (10 or more are advised)" + (f". {said}{more}" if said else "")
     )
+
+
+def corners_used(detections: list[Detection], result: CalibrationResult) -> list[Detection | None]:
+    """Return the detections as the calibration used them, one per view of ``result``.
+
+    None for a view the calibration did not use; else the detection less the
+    corners a robust calibration dropped (``ViewResult.dropped_corners``).
+    """
+    out: list[Detection | None] = []
+    for d, v in zip(detections, result.views, strict=True):
+        if v.rms_px is None:
+            out.append(None)
+        elif v.dropped_corners:
+            keep = ~np.isin(d.ids, v.dropped_corners)
+            out.append(replace(d, corners_px=d.corners_px[keep], ids=d.ids[keep]))
+        else:
+            out.append(d)
+    return out
 
 
 def _check_views(

@@ -24,8 +24,8 @@ import numpy as np
 from camval.calibrate.opencv import (
     CalibrationResult,
     CameraModel,
-    ViewResult,
     calibrate_opencv,
+    corners_used,
     project_points,
 )
 from camval.detect.checkerboard import Detection
@@ -72,15 +72,16 @@ def calibrate_once(
 def corner_residuals_px(
     result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
 ) -> list[np.ndarray | None]:
-    """Residual vectors (detected - projected) of each detection's corners, px.
+    """Residual vectors (detected - projected) of the corners each view used, px.
 
-    One entry per detection: an array of shape (N, 2), or None for a view the
-    calibration did not use.
+    One entry per detection: an array of shape (N, 2) over the corners the
+    calibration used (:func:`~camval.calibrate.opencv.corners_used`), or None for a
+    view it did not use.
     """
     out: list[np.ndarray | None] = []
     poses = iter(zip(result.rvecs, result.tvecs, strict=True))
-    for d, v in zip(detections, result.views, strict=True):
-        if v.rms_px is None:
+    for d in corners_used(detections, result):
+        if d is None:
             out.append(None)
             continue
         r, t = next(poses)
@@ -121,12 +122,15 @@ def calibrate_robust(
     CalibrationResult
         With ``views`` for every detection (dropped ones say why) and ``notes``.
     """
+
+    def solve(dets: list[Detection]) -> CalibrationResult:
+        return calibrate_once(
+            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
+        )
+
     dets = list(detections)
-    notes: list[str] = []
-    result = calibrate_once(
-        dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
-    )
-    notes.extend(result.notes)
+    result = solve(dets)
+    notes: list[str] = list(result.notes)
 
     # corners far beyond the residual spread
     res = corner_residuals_px(result, dets, corners_mm)
@@ -158,9 +162,7 @@ def calibrate_robust(
                 f"({limit:.3f} px)"
             )
             dets[k] = replace(dets[k], corners_px=dets[k].corners_px[~far], ids=dets[k].ids[~far])
-        result = calibrate_once(
-            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
-        )
+        result = solve(dets)
 
     # views far above the others: dropped, if at least three views remain
     bad = [k for k, v in enumerate(result.views) if v.outlier and v.rms_px is not None]
@@ -176,20 +178,14 @@ def calibrate_robust(
             dropped_views[k] = why
             notes.append(f"{dets[k].image}: {why}")
             dets[k] = replace(dets[k], found=False, reason=why)
-        result = calibrate_once(
-            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
-        )
+        result = solve(dets)
 
-    views = []
-    for k, v in enumerate(result.views):
-        if k in dropped_views:
-            v = ViewResult(v.image, True, None, dropped_views[k], outlier=True)
-        views.append(
-            replace(
-                v,
-                dropped_corners=tuple(dropped_corners.get(k, ())),
-                square_px=detections[k].square_px,
-                sharpness_px=detections[k].sharpness_px,
-            )
-        )
+    # the views dropped as outliers were found: say why they were not used
+    views = [
+        replace(v, found=True, reason=dropped_views[k], outlier=True) if k in dropped_views else v
+        for k, v in enumerate(result.views)
+    ]
+    views = [
+        replace(v, dropped_corners=tuple(dropped_corners.get(k, ()))) for k, v in enumerate(views)
+    ]
     return replace(result, views=views, notes=tuple(dict.fromkeys(notes)))

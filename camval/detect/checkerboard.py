@@ -204,13 +204,16 @@ def _same_grid(c: np.ndarray, located: np.ndarray, square_px: float) -> np.ndarr
 
 
 def _accurate_sb(
+    image: np.ndarray,
     gray: np.ndarray,
     pattern: tuple[int, int],
     located: np.ndarray,
     exhaustive: bool,
-    image: np.ndarray | None = None,
 ) -> tuple[np.ndarray | None, str]:
     """SB's accuracy pass in a region about the located board (a quarter of the cost).
+
+    ``image`` is the linear image, ``gray`` its 8-bit scaling; after an exhaustive
+    search located the board, only the exhaustive pass is tried.
 
     A result that is not the located grid (SB can latch on a grid shifted by a
     square where a board's edge meets a dark background) is refused.
@@ -226,11 +229,10 @@ def _accurate_sb(
     # the region scaled linearly to 8 bits by its own range: a board in a dark corner
     # of a wide or vignetted frame keeps its grey levels (the whole frame's range
     # would leave it a few dozen)
-    source = gray if image is None else image
-    roi = to_uint8(np.ascontiguousarray(source[y0:y1, x0:x1]))
-    passes = [(cv2.CALIB_CB_ACCURACY, "SB accuracy pass in the board's region")]
-    if exhaustive:
-        passes = []
+    roi = to_uint8(np.ascontiguousarray(image[y0:y1, x0:x1]))
+    passes = (
+        [] if exhaustive else [(cv2.CALIB_CB_ACCURACY, "SB accuracy pass in the board's region")]
+    )
     passes.append(
         (cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE, "SB exhaustive accuracy pass there")
     )
@@ -285,7 +287,7 @@ def detect_checkerboard(
     if method == "sb":
         located, found_how = _locate(g, inner_corners)
         if located is not None:
-            corners, how = _accurate_sb(g, inner_corners, located, "exhaustive" in found_how, image)
+            corners, how = _accurate_sb(image, g, inner_corners, located, "exhaustive" in found_how)
             if corners is None:
                 half = _window_from_squares(located, inner_corners)
                 corners = refine_corners(image, located, half_window_px=half)

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from camval.calibrate.opencv import CalibrationResult
+from camval.calibrate.robust import calibrate_once
 from camval.calibrate.vignetting import fit_vignetting
 from camval.detect.checkerboard import detect_checkerboard
 from camval.errors import CamvalError
@@ -352,7 +353,8 @@ def validate(
         detect_checkerboard(v.dn, board.inner_corners, name=f"view_{k:03d}")
         for k, v in enumerate(views.views)
     ]
-    cal = _calibrate(dets, board.corners_mm, size, chosen, solver)
+    # one solve: renders have no outlier corners or views to drop
+    cal = calibrate_once(dets, board.corners_mm, size, camera_model=chosen, solver=solver)
     cam = CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi)
     comps, data = _model_comparisons(cam, truth, sensor, tol, cal.std)
     comps.append(
@@ -479,15 +481,6 @@ def _central_poses(
     return par, pose_set, nc
 
 
-def _calibrate(
-    dets: list, corners_mm: np.ndarray, size: tuple[int, int], camera_model: str, solver: str
-) -> CalibrationResult:
-    """Calibrate with the chosen solver (one solve: renders have no outliers to drop)."""
-    from camval.calibrate.robust import calibrate_once
-
-    return calibrate_once(dets, corners_mm, size, camera_model=camera_model, solver=solver)
-
-
 def _falloff_comparison(
     p: Prescription,
     par: ParaxialData,
@@ -554,17 +547,15 @@ def _residual_vectors(
     dets: list, cal: CalibrationResult, board: Checkerboard
 ) -> list[dict[str, Any]]:
     """Reprojection residuals (model - detection) of the corners the calibration used."""
+    from camval.calibrate.opencv import corners_used
     from camval.calibrate.robust import corner_residuals_px
 
-    kept = []
-    for d, v in zip(dets, cal.views, strict=True):
-        keep = ~np.isin(d.ids, v.dropped_corners)
-        kept.append(replace(d, corners_px=d.corners_px[keep], ids=d.ids[keep]))
-    out = []
-    for d, res in zip(kept, corner_residuals_px(cal, kept, board.corners_mm), strict=True):
-        if res is not None:
-            out.append({"image": d.image, "uv": d.corners_px.tolist(), "residual": (-res).tolist()})
-    return out
+    used = corners_used(dets, cal)
+    return [
+        {"image": d.image, "uv": d.corners_px.tolist(), "residual": (-res).tolist()}
+        for d, res in zip(used, corner_residuals_px(cal, dets, board.corners_mm), strict=True)
+        if d is not None
+    ]
 
 
 def check_model(

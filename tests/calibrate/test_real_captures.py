@@ -28,13 +28,18 @@ def real_dir(name: str) -> Path:
 
 
 @pytest.fixture(scope="module")
-def checker_target(tmp_path_factory):
+def checker_toml(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("t") / "lifecam_10x10.toml"
     path.write_text(
         'schema = "camval.target/1"\nkind = "checkerboard"\n'
         f"inner_corners = [10, 10]\nsquare_size_mm = {SQUARE_MM}\n"
     )
-    return load_target(str(path))
+    return path
+
+
+@pytest.fixture(scope="module")
+def checker_target(checker_toml):
+    return load_target(str(checker_toml))
 
 
 @pytest.fixture(scope="module")
@@ -189,12 +194,8 @@ def test_outlier_corners_are_dropped_and_named_and_a_misfit_is_not():
     assert not any(v.dropped_corners for v in rf.views)
 
 
-def test_cli_calibrate_names_what_it_dropped(tmp_path, capsys, checker_target):
-    target = tmp_path / "t.toml"
-    target.write_text(
-        'schema = "camval.target/1"\nkind = "checkerboard"\n'
-        f"inner_corners = [10, 10]\nsquare_size_mm = {SQUARE_MM}\n"
-    )
+def test_cli_calibrate_names_what_it_dropped(tmp_path, capsys, checker_toml):
+    target = checker_toml
     images = sorted(real_dir("lifecam-checkerboard-640x480").glob("*.png"))[:6]
     code = main(
         ["calibrate", *map(str, images), "--target", str(target), "-o", str(tmp_path / "o")]
@@ -229,14 +230,10 @@ def test_cross_validation_measures_the_model_not_the_fit(tmp_path):
     assert a == b and c.views_a != a.views_a
 
 
-def test_cli_cross_validate_writes_its_json_key(tmp_path, capsys, checker_target):
+def test_cli_cross_validate_writes_its_json_key(tmp_path, capsys, checker_toml):
     import json
 
-    target = tmp_path / "t.toml"
-    target.write_text(
-        'schema = "camval.target/1"\nkind = "checkerboard"\n'
-        f"inner_corners = [10, 10]\nsquare_size_mm = {SQUARE_MM}\n"
-    )
+    target = checker_toml
     images = sorted(real_dir("lifecam-checkerboard-640x480").glob("*.png"))
     args = ["calibrate", *map(str, images), "--target", str(target), "-o", str(tmp_path / "o")]
     assert main([*args, "--cross-validate", "--seed", "3"]) == 0
