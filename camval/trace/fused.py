@@ -59,14 +59,12 @@ def fused_available() -> bool:
     return numba is not None
 
 
-def _surface(x, y, z, dx, dy, dz, zk, c, semi, eta, skip):  # pragma: no cover - compiled
-    """One surface: intersect, clip, refract; branch-free, so loops over it vectorise.
+def _sphere_hit(x, y, z, dx, dy, dz, zk, c):  # pragma: no cover - compiled
+    """Where a ray meets a sphere (or plane), branch-free: ``(ok, x, y, zl)``.
 
-    Returns ``(status, x, y, z, dx, dy, dz, cos_i, cos_t)`` with the state after the
-    surface (meaningful where status is ALIVE) and the cosines of incidence and
-    refraction (for Fresnel). The same arithmetic as the numpy tracer.
+    Both roots in the stable form, the nearest ahead on the vertex cap (``zl`` from the
+    vertex; the ray's own point where ``ok`` is False). The numpy tracer's arithmetic.
     """
-    # both roots in the stable form; the nearest ahead on the vertex cap
     pz = z - zk
     if c == 0.0:
         ok = dz != 0.0
@@ -84,12 +82,15 @@ def _surface(x, y, z, dx, dy, dz, zk, c, semi, eta, skip):  # pragma: no cover -
         t = t1 if (ok1 and (not ok2 or t1 <= t2)) else t2
         ok = ok1 or ok2
     t = t if ok else 0.0
-    x += t * dx
-    y += t * dy
-    zl = pz + t * dz
+    return ok, x + t * dx, y + t * dy, pz + t * dz
+
+
+def _refract(ok, x, y, zl, nx, ny, nz, dx, dy, dz, zk, semi, eta, skip):  # pragma: no cover
+    """Clip at ``semi`` and refract at a hit ``(x, y, zl)`` with unit normal ``(nx, ny, nz)``.
+
+    Returns what :func:`_surface` returns. ``ok``: the ray met the surface.
+    """
     inside = x * x + y * y <= semi * semi
-    # Snell's law with the unit normal (c x, c y, c z - 1)
-    nx, ny, nz = c * x, c * y, c * zl - 1.0
     cosi = -(nx * dx + ny * dy + nz * dz)
     k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
     cost = math.sqrt(max(k2, 0.0))
@@ -112,6 +113,23 @@ def _surface(x, y, z, dx, dy, dz, zk, c, semi, eta, skip):  # pragma: no cover -
         cosi,
         cost,
     )
+
+
+def _sphere_refract(ok, x, y, zl, dx, dy, dz, zk, c, semi, eta, skip):  # pragma: no cover
+    """Clip and refract at a sphere's hit ``(x, y, zl)``: what :func:`_surface` returns."""
+    # Snell's law with the unit normal (c x, c y, c z - 1)
+    return _refract(ok, x, y, zl, c * x, c * y, c * zl - 1.0, dx, dy, dz, zk, semi, eta, skip)
+
+
+def _surface(x, y, z, dx, dy, dz, zk, c, semi, eta, skip):  # pragma: no cover - compiled
+    """One surface: intersect, clip, refract; branch-free, so loops over it vectorise.
+
+    Returns ``(status, x, y, z, dx, dy, dz, cos_i, cos_t)`` with the state after the
+    surface (meaningful where status is ALIVE) and the cosines of incidence and
+    refraction (for Fresnel). The same arithmetic as the numpy tracer.
+    """
+    ok, x, y, zl = _sphere_hit(x, y, z, dx, dy, dz, zk, c)
+    return _sphere_refract(ok, x, y, zl, dx, dy, dz, zk, c, semi, eta, skip)
 
 
 def _asphere_terms(s, c, kk, coef, s_max):  # pragma: no cover - compiled
@@ -225,6 +243,38 @@ def _asphere_implicit(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max):  # pragma:
     return h, hp, r, c + 2.0 * dp * r, valid
 
 
+def _asphere_begin(x, y, z, dx, dy, dz, zk, c0, b0):  # pragma: no cover - compiled
+    """Start of the Newton iteration: ``(t0, x1, y1, p1)``, the ray re-based on the start conic.
+
+    ``(c0, b0)``: the start conic (:func:`camval.trace.tracer._asphere_start`); the
+    vertex plane where the ray misses it. ``p1`` is measured from the vertex.
+    """
+    pz = z - zk
+    t0, hit0 = _quadric_t(x, y, pz, dx, dy, dz, c0, b0)
+    t_plane = -pz / (dz if dz != 0.0 else 1.0) if dz != 0.0 else 0.0
+    t0 = t0 if hit0 else t_plane
+    return t0, x + t0 * dx, y + t0 * dy, pz + t0 * dz
+
+
+def _asphere_newton(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max, semi):  # pragma: no cover
+    """One plain Newton step on the implicit residual (branch-free): the new offset ``u``."""
+    h, hp, _r, _g, valid = _asphere_implicit(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max)
+    step = (-0.5 * h) / (hp if hp != 0.0 else 1.0) if (valid and hp != 0.0) else 0.0
+    return u + min(max(step, -semi), semi) if valid else 0.5 * u
+
+
+def _asphere_check(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max, tol):  # pragma: no cover
+    """Return the normal's factors at ``u`` and whether it has converged: ``(G, R, conv)``."""
+    h, _hp, r, g, valid = _asphere_implicit(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max)
+    return g, r, valid and r > 0.0 and abs(h) <= tol * r
+
+
+def _asphere_limits(c, kk, semi):  # pragma: no cover - compiled
+    """``(bk, s_max, tol)`` of a surface: ``c (1 + k)``, the search radius² and the tolerance."""
+    tol = max(NEWTON_TOL_MM, 64.0 * _EPS64 * max(1.0, semi))
+    return c * (1.0 + kk), (_SEARCH_FACTOR * semi) ** 2, tol
+
+
 def _asphere_plain(
     x, y, z, dx, dy, dz, zk, c, kk, coef, semi, c0, b0
 ):  # pragma: no cover - compiled
@@ -235,21 +285,12 @@ def _asphere_plain(
     from the vertex), the Newton offset from it, the normal's factors there and
     whether it converged.
     """
-    pz = z - zk
-    t0, hit0 = _quadric_t(x, y, pz, dx, dy, dz, c0, b0)
-    t_plane = -pz / (dz if dz != 0.0 else 1.0) if dz != 0.0 else 0.0
-    t0 = t0 if hit0 else t_plane
-    x1, y1, p1 = x + t0 * dx, y + t0 * dy, pz + t0 * dz
-    tol = max(NEWTON_TOL_MM, 64.0 * _EPS64 * max(1.0, semi))
-    s_max = (_SEARCH_FACTOR * semi) ** 2
-    bk = c * (1.0 + kk)
+    t0, x1, y1, p1 = _asphere_begin(x, y, z, dx, dy, dz, zk, c0, b0)
+    bk, s_max, tol = _asphere_limits(c, kk, semi)
     u = 0.0
     for _ in range(NEWTON_PLAIN_STEPS):
-        h, hp, _r, _g, valid = _asphere_implicit(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max)
-        step = (-0.5 * h) / (hp if hp != 0.0 else 1.0) if (valid and hp != 0.0) else 0.0
-        u = u + min(max(step, -semi), semi) if valid else 0.5 * u
-    h, _hp, r, g, valid = _asphere_implicit(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max)
-    conv = valid and r > 0.0 and abs(h) <= tol * r
+        u = _asphere_newton(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max, semi)
+    g, r, conv = _asphere_check(x1, y1, p1, u, dx, dy, dz, c, bk, coef, s_max, tol)
     return t0, x1, y1, p1, u, g, r, conv
 
 
@@ -286,12 +327,11 @@ def _asphere_guarded(x1, y1, p1, dx, dy, dz, c, kk, coef, semi):  # pragma: no c
     return u, 0.0, False
 
 
-def _asphere_finish(
-    x, y, z, dx, dy, dz, zk, semi, eta, skip, t0, x1, y1, p1, u, g, r, conv
-):  # pragma: no cover - compiled
-    """Clip and refract at the hit found by the Newton steps; what :func:`_surface` returns.
+def _asphere_point(x, y, z, dx, dy, dz, zk, t0, x1, y1, p1, u, g, r, conv):  # pragma: no cover
+    """Return the hit of the Newton steps and its unit normal: ``(ok, x, y, zl, nx, ny, nz)``.
 
-    The normal is ``(g x, g y, -r)`` normalised (``r = 1`` after the safeguarded pass).
+    The normal is ``(g x, g y, -r)`` normalised (``r = 1`` after the safeguarded pass);
+    where there is no hit, the ray's own point (``ok`` False).
     """
     ok = conv and t0 + u >= -_AHEAD_MM
     xn = x1 + u * dx if ok else x
@@ -299,32 +339,18 @@ def _asphere_finish(
     zl = p1 + u * dz if ok else z - zk
     g = g if ok else 0.0
     r = r if ok else 1.0
-    s = xn * xn + yn * yn
-    inside = s <= semi * semi
-    inv = 1.0 / math.sqrt(g * g * s + r * r)
-    nx, ny, nz = g * xn * inv, g * yn * inv, -r * inv
-    cosi = -(nx * dx + ny * dy + nz * dz)
-    k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
-    cost = math.sqrt(max(k2, 0.0))
-    gg = eta * cosi - math.copysign(cost, cosi)
-    if skip:
-        k2, gg, eta = 1.0, 0.0, 1.0
-    status = (
-        ALIVE
-        if (ok and inside and k2 >= 0.0)
-        else (MISSED if not ok else (CLIPPED if not inside else TIR))
+    inv = 1.0 / math.sqrt(g * g * (xn * xn + yn * yn) + r * r)
+    return ok, xn, yn, zl, g * xn * inv, g * yn * inv, -r * inv
+
+
+def _asphere_finish(
+    x, y, z, dx, dy, dz, zk, semi, eta, skip, t0, x1, y1, p1, u, g, r, conv
+):  # pragma: no cover - compiled
+    """Clip and refract at the hit found by the Newton steps; what :func:`_surface` returns."""
+    ok, xn, yn, zl, nx, ny, nz = _asphere_point(
+        x, y, z, dx, dy, dz, zk, t0, x1, y1, p1, u, g, r, conv
     )
-    return (
-        status,
-        xn,
-        yn,
-        zl + zk,
-        eta * dx + gg * nx,
-        eta * dy + gg * ny,
-        eta * dz + gg * nz,
-        cosi,
-        cost,
-    )
+    return _refract(ok, xn, yn, zl, nx, ny, nz, dx, dy, dz, zk, semi, eta, skip)
 
 
 def _surface_asphere(
@@ -346,6 +372,10 @@ def _surface_asphere(
 
 
 _jit = None if numba is None else numba.njit(inline="always", error_model="numpy")
+if numba is not None:
+    _sphere_hit = _jit(_sphere_hit)
+    _refract = _jit(_refract)
+    _sphere_refract = _jit(_sphere_refract)
 _step = None if numba is None else _jit(_surface)
 surface_step = _step
 if numba is not None:
@@ -355,9 +385,14 @@ if numba is not None:
     _asphere_poly6 = _jit(_asphere_poly6)
     _quadric_t = _jit(_quadric_t)
     _asphere_implicit = _jit(_asphere_implicit)
+    _asphere_begin = _jit(_asphere_begin)
+    _asphere_newton = _jit(_asphere_newton)
+    _asphere_check = _jit(_asphere_check)
+    _asphere_limits = _jit(_asphere_limits)
     _start = _jit(_asphere_start)
     _asphere_plain = _jit(_asphere_plain)
     _asphere_guarded = _jit(_asphere_guarded)
+    _asphere_point = _jit(_asphere_point)
     _asphere_finish = _jit(_asphere_finish)
     _step_asphere = _jit(_surface_asphere)
 else:  # pragma: no cover - exercised where numba is absent
@@ -396,22 +431,69 @@ surface_step_any = None if numba is None else _jit(_surface_any)
 
 
 def _asphere_pass(
-    x, y, z, dx, dy, dz, st, died, redo, zk, c, kk, semi, eta, sk, c0, b0, ordk, coef, full
+    x,
+    y,
+    z,
+    dx,
+    dy,
+    dz,
+    st,
+    died,
+    redo,
+    flags,
+    work,
+    zk,
+    c,
+    kk,
+    semi,
+    eta,
+    sk,
+    c0,
+    b0,
+    ordk,
+    coef,
+    full,
 ):  # pragma: no cover - compiled
-    """One conic or asphere surface for all rays: two passes (in :func:`_kernel`).
+    """One conic or asphere surface for all rays (in :func:`_kernel`).
 
     The plain Newton steps, clip and refract for every ray (branch-free, so it
     vectorises; ``coef`` cut after the surface's last term, for a shorter Horner form),
     then the safeguarded iteration for the few rays the plain steps left unconverged
-    (``full``: all 10 coefficients).
+    (``full``: all 10 coefficients). The plain steps run as one loop over the rays per
+    step, the state kept in ``work`` (13, n): each step of a ray depends on the one
+    before, so a loop that ran all steps of one ray at a time waited on that chain;
+    short loops over independent rays keep the core's units busy. The same arithmetic
+    as :func:`_surface_asphere`, ray for ray (the same bits).
     """
     n = x.shape[0]
+    t0a, x1a, y1a, p1a, ua = work[0], work[1], work[2], work[3], work[4]
+    bk, s_max, tol = _asphere_limits(c, kk, semi)
     for i in range(n):
-        alive = st[i] == ALIVE
-        t0, x1, y1, p1, u, g, r, cv = _asphere_plain(
-            x[i], y[i], z[i], dx[i], dy[i], dz[i], zk, c, kk, coef, semi, c0, b0
+        t0a[i], x1a[i], y1a[i], p1a[i] = _asphere_begin(
+            x[i], y[i], z[i], dx[i], dy[i], dz[i], zk, c0, b0
         )
-        new, xi, yi, zi, dxi, dyi, dzi, _, _ = _asphere_finish(
+        ua[i] = 0.0
+    for _ in range(NEWTON_PLAIN_STEPS):
+        for i in range(n):
+            ua[i] = _asphere_newton(
+                x1a[i], y1a[i], p1a[i], ua[i], dx[i], dy[i], dz[i], c, bk, coef, s_max, semi
+            )
+    ga, ra = work[5], work[6]
+    hx, hy, hz, nx, ny, nz = work[7], work[8], work[9], work[10], work[11], work[12]
+    for i in range(n):
+        ga[i], ra[i], redo[i] = _asphere_check(
+            x1a[i], y1a[i], p1a[i], ua[i], dx[i], dy[i], dz[i], c, bk, coef, s_max, tol
+        )
+    for i in range(n):  # the hit and its normal (rows of their own: no aliasing)
+        (
+            flags[i],
+            hx[i],
+            hy[i],
+            hz[i],
+            nx[i],
+            ny[i],
+            nz[i],
+        ) = _asphere_point(
             x[i],
             y[i],
             z[i],
@@ -419,17 +501,33 @@ def _asphere_pass(
             dy[i],
             dz[i],
             zk,
+            t0a[i],
+            x1a[i],
+            y1a[i],
+            p1a[i],
+            ua[i],
+            ga[i],
+            ra[i],
+            redo[i],
+        )
+    for i in range(n):
+        alive = st[i] == ALIVE
+        cv = redo[i]
+        new, xi, yi, zi, dxi, dyi, dzi, _, _ = _refract(
+            flags[i],
+            hx[i],
+            hy[i],
+            hz[i],
+            nx[i],
+            ny[i],
+            nz[i],
+            dx[i],
+            dy[i],
+            dz[i],
+            zk,
             semi,
             eta,
             sk,
-            t0,
-            x1,
-            y1,
-            p1,
-            u,
-            g,
-            r,
-            cv,
         )
         redo[i] = alive and not cv
         upd = alive and cv
@@ -482,13 +580,33 @@ if numba is not None:
     _asphere_pass = numba.njit(error_model="numpy")(_asphere_pass)
 
 
-def _kernel(
-    x, y, z, dx, dy, dz, st, died, zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs
+def _surfaces(
+    x,
+    y,
+    z,
+    dx,
+    dy,
+    dz,
+    st,
+    died,
+    redo,
+    flags,
+    work,
+    zs,
+    cs,
+    semis,
+    etas,
+    skip,
+    order,
+    to_z,
+    asph,
+    kks,
+    coefs,
 ):  # pragma: no cover - compiled
-    # Surfaces outside, rays inside, branch-free selects: the inner loop vectorises.
-    # An aspheric surface takes its own (Newton) loops; the sphere loop is unchanged.
+    # Surfaces outside, rays inside, branch-free selects: the inner loops vectorise.
+    # An aspheric surface takes its own (Newton) loops. redo, flags (n,) and work (13,
+    # >= n; rows are read up to n): scratch from the caller, nothing allocated per block.
     n = x.shape[0]
-    redo = np.zeros(n, np.bool_)
     for k in range(zs.shape[0]):
         zk, c, semi, eta, sk = zs[k], cs[k], semis[k], etas[k], skip[k]
         if asph[k]:
@@ -525,6 +643,8 @@ def _kernel(
                     st,
                     died,
                     redo,
+                    flags,
+                    work,
                     zk,
                     c,
                     kk,
@@ -556,6 +676,8 @@ def _kernel(
                     st,
                     died,
                     redo,
+                    flags,
+                    work,
                     zk,
                     c,
                     kk,
@@ -579,6 +701,8 @@ def _kernel(
                     st,
                     died,
                     redo,
+                    flags,
+                    work,
                     zk,
                     c,
                     kk,
@@ -592,10 +716,18 @@ def _kernel(
                     full,
                 )
             continue
+        # two loops (the intersection, then the refraction; the hit kept in work): each
+        # ray's chain of dependent operations is long, short loops over independent
+        # rays keep more of them in flight (the same arithmetic, the same bits)
+        xa, ya, za = work[0], work[1], work[2]
+        for i in range(n):
+            flags[i], xa[i], ya[i], za[i] = _sphere_hit(
+                x[i], y[i], z[i], dx[i], dy[i], dz[i], zk, c
+            )
         for i in range(n):
             alive = st[i] == ALIVE
-            new, xi, yi, zi, dxi, dyi, dzi, _, _ = _step(
-                x[i], y[i], z[i], dx[i], dy[i], dz[i], zk, c, semi, eta, sk
+            new, xi, yi, zi, dxi, dyi, dzi, _, _ = _sphere_refract(
+                flags[i], xa[i], ya[i], za[i], dx[i], dy[i], dz[i], zk, c, semi, eta, sk
             )
             live = alive and new == ALIVE
             x[i] = xi if alive else x[i]
@@ -616,36 +748,40 @@ def _kernel(
 
 
 # Rays are traced in blocks, each through every surface while its state stays in
-# the core's cache (6 float64 and 2 int8 a ray: 200 KB for 4096 rays, within L2),
-# instead of streaming all rays from memory once per surface; the blocks run in
-# parallel on numba's threads and read and write the (N, 3) arrays themselves, so
-# no serial copy into and out of separate coordinate arrays is left outside. Each
-# ray's arithmetic is unchanged (the same bits).
+# the core's cache (6 float64 and 2 int8 a ray, with the scratch of _surfaces 21
+# float64: 900 KB for 4096 rays, within L2), instead of streaming all rays from
+# memory once per surface. Each of numba's threads takes an equal run of blocks and
+# allocates its buffers once (an allocation per block cost the threads their scaling);
+# the blocks read and write the (N, 3) arrays themselves, so no serial copy into and
+# out of separate coordinate arrays is left outside. Each ray's arithmetic is
+# unchanged (the same bits).
 _BLOCK_RAYS = 4096
 
 
-def _kernel_blocks(
-    o, d, out_o, out_d, st, died, zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs
+def _kernel(
+    x, y, z, dx, dy, dz, st, died, zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs
 ):  # pragma: no cover - compiled
-    n = o.shape[0]
-    for b in numba.prange((n + _BLOCK_RAYS - 1) // _BLOCK_RAYS):
-        lo = b * _BLOCK_RAYS
+    """Trace rays (structure of arrays, in place) through every surface, serially.
+
+    In blocks of ``_BLOCK_RAYS`` (:func:`_surfaces`), the scratch allocated once.
+    """
+    n = x.shape[0]
+    m = min(n, _BLOCK_RAYS)
+    redo, flags, work = np.zeros(m, np.bool_), np.zeros(m, np.bool_), np.empty((13, m))
+    for lo in range(0, n, _BLOCK_RAYS):
         hi = min(n, lo + _BLOCK_RAYS)
-        m = hi - lo
-        x, y, z = np.empty(m), np.empty(m), np.empty(m)
-        dx, dy, dz = np.empty(m), np.empty(m), np.empty(m)
-        for i in range(m):
-            x[i], y[i], z[i] = o[lo + i, 0], o[lo + i, 1], o[lo + i, 2]
-            dx[i], dy[i], dz[i] = d[lo + i, 0], d[lo + i, 1], d[lo + i, 2]
-        _block(
-            x,
-            y,
-            z,
-            dx,
-            dy,
-            dz,
+        _surf(
+            x[lo:hi],
+            y[lo:hi],
+            z[lo:hi],
+            dx[lo:hi],
+            dy[lo:hi],
+            dz[lo:hi],
             st[lo:hi],
             died[lo:hi],
+            redo[: hi - lo],
+            flags[: hi - lo],
+            work,
             zs,
             cs,
             semis,
@@ -657,11 +793,59 @@ def _kernel_blocks(
             kks,
             coefs,
         )
-        for i in range(m):
-            out_o[lo + i, 0], out_o[lo + i, 1], out_o[lo + i, 2] = x[i], y[i], z[i]
-            out_d[lo + i, 0], out_d[lo + i, 1], out_d[lo + i, 2] = dx[i], dy[i], dz[i]
 
 
+def _kernel_blocks(
+    o, d, out_o, out_d, st, died, zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs, runs
+):  # pragma: no cover - compiled
+    # runs: how many equal runs of blocks (one a thread)
+    n = o.shape[0]
+    blocks = (n + _BLOCK_RAYS - 1) // _BLOCK_RAYS
+    for r in numba.prange(runs):
+        buf = np.empty((6, _BLOCK_RAYS))
+        redo, flags, work = (
+            np.zeros(_BLOCK_RAYS, np.bool_),
+            np.zeros(_BLOCK_RAYS, np.bool_),
+            np.empty((13, _BLOCK_RAYS)),
+        )
+        for b in range(r * blocks // runs, (r + 1) * blocks // runs):
+            lo = b * _BLOCK_RAYS
+            hi = min(n, lo + _BLOCK_RAYS)
+            m = hi - lo
+            x, y, z = buf[0, :m], buf[1, :m], buf[2, :m]
+            dx, dy, dz = buf[3, :m], buf[4, :m], buf[5, :m]
+            for i in range(m):
+                x[i], y[i], z[i] = o[lo + i, 0], o[lo + i, 1], o[lo + i, 2]
+                dx[i], dy[i], dz[i] = d[lo + i, 0], d[lo + i, 1], d[lo + i, 2]
+            _surf(
+                x,
+                y,
+                z,
+                dx,
+                dy,
+                dz,
+                st[lo:hi],
+                died[lo:hi],
+                redo[:m],
+                flags[:m],
+                work,
+                zs,
+                cs,
+                semis,
+                etas,
+                skip,
+                order,
+                to_z,
+                asph,
+                kks,
+                coefs,
+            )
+            for i in range(m):
+                out_o[lo + i, 0], out_o[lo + i, 1], out_o[lo + i, 2] = x[i], y[i], z[i]
+                out_d[lo + i, 0], out_d[lo + i, 1], out_d[lo + i, 2] = dx[i], dy[i], dz[i]
+
+
+_surf = None if numba is None else numba.njit(fastmath=False, error_model="numpy")(_surfaces)
 _block = None if numba is None else numba.njit(fastmath=False, error_model="numpy")(_kernel)
 # one block of rays through every surface, serially: the render kernel's tracer
 trace_block = _block
@@ -725,6 +909,7 @@ def trace_rays_fused(
         asph,
         conic,
         coefs,
+        max(1, min(numba.get_num_threads(), -(-len(o) // _BLOCK_RAYS))),
     )
     return TraceResult(
         origin=out_o.reshape(*shape, 3),
