@@ -1,17 +1,27 @@
 """Render time of a 1280 x 960 checkerboard view at 16 samples per pixel.
 
 Usage: python benchmarks/render_speed.py [--spp 16] [--size 1280x960] [--lens dgauss.50mm]
+       [--numpy] [--vs-trace] [--repeat R]
 
 Times the film irradiance (sampling, rays, trace, target lookup) of one tilted
 checkerboard view for each lens model, fused (numba, all cores) and numpy, and
 prints rays per second. Noise, exposure and file writing are excluded.
+
+``--vs-trace`` also times tracing as many rays alone, in one call of the fused
+tracer (film points over the sensor toward points of the rear vertex plane, out to
+the scene; the kernel is branch-free, so its time does not depend on how many pass),
+best of R beside the geometric view's best of R: the issue-18 figure "a geometric
+view at most 1.3x tracing its rays".
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import time
+
+import numpy as np
 
 from camval.models import make_model
 from camval.optics import load_lens, paraxial_analysis
@@ -28,6 +38,8 @@ def main() -> None:
     ap.add_argument("--size", default="1280x960")
     ap.add_argument("--lens", default="dgauss.50mm")
     ap.add_argument("--numpy", action="store_true", help="also time the numpy path (slow)")
+    ap.add_argument("--vs-trace", action="store_true", help="also time tracing the rays alone")
+    ap.add_argument("--repeat", type=int, default=1, help="best of R (each timing)")
     args = ap.parse_args()
     w, h = (int(v) for v in args.size.split("x"))
     sensor = SensorModel(width_px=w, height_px=h)
@@ -67,12 +79,56 @@ def main() -> None:
                 seed=0,
                 fused=fused,
             )
-            t0 = time.perf_counter()
-            film_irradiance(m, par, board, pose, sensor, spp=args.spp, seed=0, fused=fused)
-            sec = time.perf_counter() - t0
+            sec = _best(
+                lambda m=m, fused=fused: film_irradiance(
+                    m, par, board, pose, sensor, spp=args.spp, seed=0, fused=fused
+                ),
+                args.repeat,
+            )
             print(
                 f"{kind:10s} {'fused' if fused else 'numpy':7s} {sec:8.2f} {rays / sec / 1e6:9.1f}"
             )
+    if args.vs_trace:
+        from camval.trace.fused import trace_rays_fused
+        from camval.trace.tracer import lens_geometry
+
+        g = lens_geometry(lens, par)
+        o, d = _film_rays(g, par, sensor, rays)
+        sec = _best(
+            lambda: trace_rays_fused(g, o, d, wavelength_nm=par.wavelength_nm, toward="scene"),
+            args.repeat,
+        )
+        print(
+            f"{'trace only':18s} {sec:8.2f} {rays / sec / 1e6:9.1f}  (the same ray count, one call)"
+        )
+
+
+def _best(fn, repeat: int) -> float:
+    """Best wall time of ``repeat`` calls, in seconds."""
+    best = math.inf
+    for _ in range(max(1, repeat)):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _film_rays(g, par, sensor: SensorModel, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` rays from film points over the sensor toward the rear vertex plane (seeded)."""
+    rng = np.random.default_rng(0)
+    w_mm, h_mm = sensor.size_mm
+    film = (rng.random((count, 2)) - 0.5) * np.array([w_mm, h_mm])
+    r = g.semi_diameter_mm[-1] * np.sqrt(rng.random(count))
+    phi = 2 * math.pi * rng.random(count)
+    d = np.empty((count, 3))
+    d[:, 0] = r * np.cos(phi) - film[:, 0]
+    d[:, 1] = r * np.sin(phi) - film[:, 1]
+    d[:, 2] = g.vertex_z_mm[-1] - par.image_plane_z_mm
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    o = np.empty((count, 3))
+    o[:, :2] = film
+    o[:, 2] = par.image_plane_z_mm
+    return o, d
 
 
 if __name__ == "__main__":

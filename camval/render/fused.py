@@ -335,6 +335,10 @@ if numba is not None:
     _radiance = numba.njit(inline="always", error_model="numpy")(_radiance)
     _geometric_ray = numba.njit(inline="always", error_model="numpy")(_geometric_ray)
     _film_sample = numba.njit(inline="always", error_model="numpy")(_film_sample)
+# numba's on-disk cache is keyed on this file's timestamp only: the tracer code these
+# kernels compile in (camval/trace/fused.py, camval/trace/tracer.py's constants) does
+# not invalidate it. After changing those files, touch this one, or a cached kernel
+# keeps the old tracer (seen in issue 18: the same bits, 20 % slower).
 render_kernel = (
     None if numba is None else numba.njit(parallel=True, cache=True, error_model="numpy")(_kernel)
 )
