@@ -8,7 +8,8 @@ removed (the same vertex radii, so the same surfaces and nearly the same rays). 
 difference is the extra cost of its aspheric surfaces; the spherical version's time
 per surface is the cost of a sphere. Prints a Markdown table: time per ray and
 surface, and the aspheric surface's speed as a fraction of a sphere's (the issue asks
-for at least 0.5).
+for at least 0.5). The two versions are traced alternately (best of each), so that
+both see the same quiet stretches of a shared machine.
 """
 
 from __future__ import annotations
@@ -44,14 +45,26 @@ def _rays(p, par, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return o, d
 
 
-def _best(g, o, d, lam: float, repeat: int) -> float:
-    trace_rays_fused(g, o[:1000], d[:1000], wavelength_nm=lam)  # compile / load
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        trace_rays_fused(g, o, d, wavelength_nm=lam)
-        best = min(best, time.perf_counter() - t0)
-    return best
+MIN_SECONDS = 3.0  # alternate the two traces for at least this long
+
+
+def _best_pair(g_a, g_b, o, d, lam: float, repeat: int) -> tuple[float, float]:
+    """Best times of tracing with ``g_a`` and with ``g_b``, the two alternated.
+
+    Alternating, at least ``repeat`` times and over MIN_SECONDS, lets both see the
+    same quiet stretches of this shared machine (it slows by up to 30 % at times).
+    """
+    for g in (g_a, g_b):
+        trace_rays_fused(g, o[:1000], d[:1000], wavelength_nm=lam)  # compile / load
+    best = [math.inf, math.inf]
+    start, runs = time.perf_counter(), 0
+    while runs < repeat or time.perf_counter() - start < MIN_SECONDS:
+        for i, g in enumerate((g_a, g_b)):
+            t0 = time.perf_counter()
+            trace_rays_fused(g, o, d, wavelength_nm=lam)
+            best[i] = min(best[i], time.perf_counter() - t0)
+        runs += 1
+    return best[0], best[1]
 
 
 def main() -> None:
@@ -72,8 +85,14 @@ def main() -> None:
         par = paraxial_analysis(p)
         o, d = _rays(p, par, args.rays)
         lam = par.wavelength_nm
-        t_asph = _best(lens_geometry(p, par), o, d, lam, args.repeat)
-        t_sph = _best(lens_geometry(plain, paraxial_analysis(plain)), o, d, lam, args.repeat)
+        t_asph, t_sph = _best_pair(
+            lens_geometry(p, par),
+            lens_geometry(plain, paraxial_analysis(plain)),
+            o,
+            d,
+            lam,
+            args.repeat,
+        )
         count = len(p.surfaces)
         n_asph = sum(s.is_aspheric for s in p.surfaces)
         sphere = t_sph / count

@@ -92,14 +92,31 @@ def main() -> None:
         from camval.trace.fused import trace_rays_fused
         from camval.trace.tracer import lens_geometry
 
+        m = make_model(
+            "geometric",
+            lens,
+            focus_mm=par.focus_mm,
+            max_film_radius_mm=sensor.half_diagonal_mm * 1.001,
+        )
         g = lens_geometry(lens, par)
         o, d = _film_rays(g, par, sensor, rays)
-        sec = _best(
-            lambda: trace_rays_fused(g, o, d, wavelength_nm=par.wavelength_nm, toward="scene"),
-            args.repeat,
-        )
+        # alternated, so that both see the same quiet stretches of a shared machine
+        best = [math.inf, math.inf]
+        for _ in range(max(1, args.repeat)):
+            for i, fn in enumerate(
+                (
+                    lambda: film_irradiance(
+                        m, par, board, pose, sensor, spp=args.spp, seed=0, fused=True
+                    ),
+                    lambda: trace_rays_fused(
+                        g, o, d, wavelength_nm=par.wavelength_nm, toward="scene"
+                    ),
+                )
+            ):
+                best[i] = min(best[i], _best(fn, 1))
         print(
-            f"{'trace only':18s} {sec:8.2f} {rays / sec / 1e6:9.1f}  (the same ray count, one call)"
+            f"geometric view {best[0]:.2f} s, tracing its {rays / 1e6:.1f} M rays in one call "
+            f"{best[1]:.2f} s: {best[0] / best[1]:.2f}x (alternated, best of {args.repeat})"
         )
 
 

@@ -33,10 +33,21 @@ def rays(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return o, d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
+MIN_SECONDS = 3.0  # keep repeating a fast backend until this much time has passed
+
+
 def best_of(fn, repeat: int) -> float:
+    """Best of at least ``repeat`` timed calls, repeated over at least MIN_SECONDS.
+
+    This shared machine slows down by up to 30 % for seconds at a time; a fast
+    backend's few repeats can fall in such a stretch while a slow one's span it,
+    which skews their ratio. Repeating every backend over the same minimum time
+    compares their best (quiet) figures.
+    """
     fn()  # warm up (compilation, caches)
     times = []
-    for _ in range(repeat):
+    start = time.perf_counter()
+    while len(times) < repeat or time.perf_counter() - start < MIN_SECONDS:
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
