@@ -2,10 +2,12 @@
 
 The kernel runs the same arithmetic as :func:`camval.trace.tracer.trace_rays`. Rays
 go in blocks of ``_BLOCK_RAYS`` (in parallel on numba's threads); each block runs
-through every surface in one compiled pass per surface whose inner loop over the
-block's rays is branch-free, so the compiler vectorises it (4 float64 lanes, AVX2
-width: LLVM's choice on this CPU), the block's state stays in cache and no
-temporaries are written between operations. No fused multiply-add (fastmath off):
+through every surface as a few short branch-free loops over the block's rays (a
+sphere: the intersection, then the refraction; an asphere: its start, each Newton
+step, the check, the normal, the refraction), so the compiler vectorises them (4
+float64 lanes, AVX2 width: LLVM's choice on this CPU), the core keeps many rays in
+flight instead of waiting on one ray's chain of operations, and the block's state
+and its scratch rows stay in cache. No fused multiply-add (fastmath off):
 live rays agree with the numpy path bit for bit. numba is an optional extra (``pip
 install 'camval[fast]'``); without it :func:`fused_available` is False and callers
 use the numpy path.
