@@ -17,6 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "camval"
 
 FORBIDDEN = {
     "fileio": ("camval.",),  # the bottom layer imports nothing of camval's
+    "jitcache": ("camval.",),
     "optics": (
         "camval.trace",
         "camval.models",

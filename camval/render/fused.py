@@ -24,6 +24,15 @@ try:
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
+if numba is not None:
+    from pathlib import Path
+
+    from camval.jitcache import drop_stale_kernels
+
+    _TRACE = Path(__file__).resolve().parents[1] / "trace"
+    # the kernels compile in the tracer: numba's cache would keep its old code
+    drop_stale_kernels(__file__, [_TRACE / "fused.py", _TRACE / "tracer.py"])
+
 PINHOLE, THICK, GEOMETRIC, MAPPED = 0, 1, 2, 3
 FLAT, CHECKER = 0, 1
 # status of a sample whose film point has no pupil box (any value but ALIVE = 0)
@@ -336,9 +345,7 @@ if numba is not None:
     _geometric_ray = numba.njit(inline="always", error_model="numpy")(_geometric_ray)
     _film_sample = numba.njit(inline="always", error_model="numpy")(_film_sample)
 # numba's on-disk cache is keyed on this file's timestamp only: the tracer code these
-# kernels compile in (camval/trace/fused.py, camval/trace/tracer.py's constants) does
-# not invalidate it. After changing those files, touch this one, or a cached kernel
-# keeps the old tracer (seen in issue 18: the same bits, 20 % slower).
+# kernels compile in does not invalidate it, so drop_stale_kernels (top) does.
 render_kernel = (
     None if numba is None else numba.njit(parallel=True, cache=True, error_model="numpy")(_kernel)
 )

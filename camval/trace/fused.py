@@ -47,13 +47,21 @@ surface_step = None  # the compiled one-surface step (spheres), shared with the 
 surface_step_any = None  # the same for any surface (sphere, conic or even asphere)
 _EPS64 = float(np.finfo(np.float64).eps)
 # The Newton constants and the start conic (_asphere_start) come from camval.trace.tracer
-# and are compiled into the cached kernel; numba re-checks only this file, so touch it
-# after changing them.
+# and are compiled into the cached kernel; numba re-checks only this file, so its cache
+# is dropped when tracer.py is newer (camval.jitcache, below).
 
 try:
     import numba
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
+
+if numba is not None:
+    from pathlib import Path
+
+    from camval.jitcache import drop_stale_kernels
+
+    # the kernels compile in tracer.py's Newton constants and start conic
+    drop_stale_kernels(__file__, [Path(__file__).with_name("tracer.py")])
 
 
 def fused_available() -> bool:
