@@ -315,16 +315,7 @@ def _geometric_rows(  # pragma: no cover - compiled
             dz,
             st,
             died,
-            zs,
-            cs,
-            semis,
-            etas,
-            skip,
-            order,
-            math.nan,
-            asph,
-            kks,
-            coefs,
+            (zs, cs, semis, etas, skip, order, math.nan, asph, kks, coefs),
         )
         for i in range(w):
             acc = 0.0

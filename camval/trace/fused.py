@@ -440,31 +440,11 @@ def _surface_any(
 surface_step_any = None if numba is None else _jit(_surface_any)
 
 
-def _asphere_pass(
-    x,
-    y,
-    z,
-    dx,
-    dy,
-    dz,
-    st,
-    died,
-    redo,
-    flags,
-    work,
-    zk,
-    c,
-    kk,
-    semi,
-    eta,
-    sk,
-    c0,
-    b0,
-    ordk,
-    coef,
-    full,
-):  # pragma: no cover - compiled
-    """One conic or asphere surface for all rays (in :func:`_kernel`).
+def _asphere_pass(state, surface, coef, full):  # pragma: no cover - compiled
+    """One conic or asphere surface for all rays (in :func:`_surfaces`).
+
+    ``state``: the block's ``(x, y, z, dx, dy, dz, status, died, redo, flags, work)``;
+    ``surface``: ``(z_k, c, k, semi, eta, skip, c0, b0, order)``.
 
     The plain Newton steps, clip and refract for every ray (branch-free, so it
     vectorises; ``coef`` cut after the surface's last term, for a shorter Horner form),
@@ -475,6 +455,8 @@ def _asphere_pass(
     short loops over independent rays keep the core's units busy. The same arithmetic
     as :func:`_surface_asphere`, ray for ray (the same bits).
     """
+    x, y, z, dx, dy, dz, st, died, redo, flags, work = state
+    zk, c, kk, semi, eta, sk, c0, b0, ordk = surface
     n = x.shape[0]
     t0a, x1a, y1a, p1a, ua = work[0], work[1], work[2], work[3], work[4]
     bk, s_max, tol = _asphere_limits(c, kk, semi)
@@ -591,31 +573,13 @@ if numba is not None:
 
 
 def _surfaces(
-    x,
-    y,
-    z,
-    dx,
-    dy,
-    dz,
-    st,
-    died,
-    redo,
-    flags,
-    work,
-    zs,
-    cs,
-    semis,
-    etas,
-    skip,
-    order,
-    to_z,
-    asph,
-    kks,
-    coefs,
+    x, y, z, dx, dy, dz, st, died, redo, flags, work, lens
 ):  # pragma: no cover - compiled
     # Surfaces outside, rays inside, branch-free selects: the inner loops vectorise.
     # An aspheric surface takes its own (Newton) loops. redo, flags (n,) and work (13,
     # >= n; rows are read up to n): scratch from the caller, nothing allocated per block.
+    # lens: the surfaces' arrays (_lens_arrays) in tracing order.
+    zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs = lens
     n = x.shape[0]
     for k in range(zs.shape[0]):
         zk, c, semi, eta, sk = zs[k], cs[k], semis[k], etas[k], skip[k]
@@ -636,6 +600,8 @@ def _surfaces(
                 coefs[k, 9],
             )
             c0, b0 = _start(c, kk, full, semi)
+            state = (x, y, z, dx, dy, dz, st, died, redo, flags, work)
+            surface = (zk, c, kk, semi, eta, sk, c0, b0, order[k])
             # the plain pass with the Horner form cut to the surface's last nonzero term
             # (a shorter tuple: the same bits, fewer operations)
             m = 10
@@ -643,30 +609,7 @@ def _surfaces(
                 m -= 1
             if m <= 4:
                 short4 = (coefs[k, 0], coefs[k, 1], coefs[k, 2], coefs[k, 3])
-                _asphere_pass(
-                    x,
-                    y,
-                    z,
-                    dx,
-                    dy,
-                    dz,
-                    st,
-                    died,
-                    redo,
-                    flags,
-                    work,
-                    zk,
-                    c,
-                    kk,
-                    semi,
-                    eta,
-                    sk,
-                    c0,
-                    b0,
-                    order[k],
-                    short4,
-                    full,
-                )
+                _asphere_pass(state, surface, short4, full)
             elif m <= 6:
                 short6 = (
                     coefs[k, 0],
@@ -676,55 +619,9 @@ def _surfaces(
                     coefs[k, 4],
                     coefs[k, 5],
                 )
-                _asphere_pass(
-                    x,
-                    y,
-                    z,
-                    dx,
-                    dy,
-                    dz,
-                    st,
-                    died,
-                    redo,
-                    flags,
-                    work,
-                    zk,
-                    c,
-                    kk,
-                    semi,
-                    eta,
-                    sk,
-                    c0,
-                    b0,
-                    order[k],
-                    short6,
-                    full,
-                )
+                _asphere_pass(state, surface, short6, full)
             else:
-                _asphere_pass(
-                    x,
-                    y,
-                    z,
-                    dx,
-                    dy,
-                    dz,
-                    st,
-                    died,
-                    redo,
-                    flags,
-                    work,
-                    zk,
-                    c,
-                    kk,
-                    semi,
-                    eta,
-                    sk,
-                    c0,
-                    b0,
-                    order[k],
-                    full,
-                    full,
-                )
+                _asphere_pass(state, surface, full, full)
             continue
         # two loops (the intersection, then the refraction; the hit kept in work): each
         # ray's chain of dependent operations is long, short loops over independent
@@ -768,9 +665,7 @@ def _surfaces(
 _BLOCK_RAYS = 4096
 
 
-def _kernel(
-    x, y, z, dx, dy, dz, st, died, zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs
-):  # pragma: no cover - compiled
+def _kernel(x, y, z, dx, dy, dz, st, died, lens):  # pragma: no cover - compiled
     """Trace rays (structure of arrays, in place) through every surface, serially.
 
     In blocks of ``_BLOCK_RAYS`` (:func:`_surfaces`), the scratch allocated once.
@@ -792,22 +687,11 @@ def _kernel(
             redo[: hi - lo],
             flags[: hi - lo],
             work,
-            zs,
-            cs,
-            semis,
-            etas,
-            skip,
-            order,
-            to_z,
-            asph,
-            kks,
-            coefs,
+            lens,
         )
 
 
-def _kernel_blocks(
-    o, d, out_o, out_d, st, died, zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs, runs
-):  # pragma: no cover - compiled
+def _kernel_blocks(o, d, out_o, out_d, st, died, lens, runs):  # pragma: no cover - compiled
     # runs: how many equal runs of blocks (one a thread)
     n = o.shape[0]
     blocks = (n + _BLOCK_RAYS - 1) // _BLOCK_RAYS
@@ -839,16 +723,7 @@ def _kernel_blocks(
                 redo[:m],
                 flags[:m],
                 work,
-                zs,
-                cs,
-                semis,
-                etas,
-                skip,
-                order,
-                to_z,
-                asph,
-                kks,
-                coefs,
+                lens,
             )
             for i in range(m):
                 out_o[lo + i, 0], out_o[lo + i, 1], out_o[lo + i, 2] = x[i], y[i], z[i]
@@ -909,16 +784,7 @@ def trace_rays_fused(
         out_d,
         status,
         died,
-        zs,
-        cs,
-        semis,
-        etas,
-        skip,
-        np.array(order, np.int8),
-        to_z,
-        asph,
-        conic,
-        coefs,
+        (zs, cs, semis, etas, skip, np.array(order, np.int8), to_z, asph, conic, coefs),
         max(1, min(numba.get_num_threads(), -(-len(o) // _BLOCK_RAYS))),
     )
     return TraceResult(
