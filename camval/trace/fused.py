@@ -578,7 +578,7 @@ def _surfaces(
     # Surfaces outside, rays inside, branch-free selects: the inner loops vectorise.
     # An aspheric surface takes its own (Newton) loops. redo, flags (n,) and work (13,
     # >= n; rows are read up to n): scratch from the caller, nothing allocated per block.
-    # lens: the surfaces' arrays (_lens_arrays) in tracing order.
+    # lens: (zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs), in tracing order.
     zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs = lens
     n = x.shape[0]
     for k in range(zs.shape[0]):
@@ -655,13 +655,12 @@ def _surfaces(
 
 
 # Rays are traced in blocks, each through every surface while its state stays in
-# the core's cache (6 float64 and 2 int8 a ray, with the scratch of _surfaces 21
-# float64: 900 KB for 4096 rays, within L2), instead of streaming all rays from
-# memory once per surface. Each of numba's threads takes an equal run of blocks and
-# allocates its buffers once (an allocation per block cost the threads their scaling);
-# the blocks read and write the (N, 3) arrays themselves, so no serial copy into and
-# out of separate coordinate arrays is left outside. Each ray's arithmetic is
-# unchanged (the same bits).
+# the core's cache (6 float64 and 2 int8 a ray, and the scratch of _surfaces, 13
+# float64 and 2 bool: 640 KB for 4096 rays, within L2), instead of streaming all rays
+# from memory once per surface. Each of numba's threads takes an equal run of blocks
+# and allocates its buffers once; the blocks read and write the (N, 3) arrays
+# themselves, so no serial copy into and out of separate coordinate arrays is left
+# outside. Each ray's arithmetic is unchanged (the same bits).
 _BLOCK_RAYS = 4096
 
 
