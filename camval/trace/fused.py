@@ -576,8 +576,9 @@ def _surfaces(
     x, y, z, dx, dy, dz, st, died, redo, flags, work, lens
 ):  # pragma: no cover - compiled
     # Surfaces outside, rays inside, branch-free selects: the inner loops vectorise.
-    # An aspheric surface takes its own (Newton) loops. redo, flags (n,) and work (13,
-    # >= n; rows are read up to n): scratch from the caller, nothing allocated per block.
+    # An aspheric surface takes its own (Newton) loops. redo, flags (n,) and work
+    # (_scratch_rows, >= n; rows are read up to n): scratch from the caller, nothing
+    # allocated per block.
     # lens: (zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs), in tracing order.
     zs, cs, semis, etas, skip, order, to_z, asph, kks, coefs = lens
     n = x.shape[0]
@@ -655,13 +656,18 @@ def _surfaces(
 
 
 # Rays are traced in blocks, each through every surface while its state stays in
-# the core's cache (6 float64 and 2 int8 a ray, and the scratch of _surfaces, 13
+# the core's cache (6 float64 and 2 int8 a ray, and the scratch of _surfaces, up to 13
 # float64 and 2 bool: 640 KB for 4096 rays, within L2), instead of streaming all rays
 # from memory once per surface. Each of numba's threads takes an equal run of blocks
 # and allocates its buffers once; the blocks read and write the (N, 3) arrays
 # themselves, so no serial copy into and out of separate coordinate arrays is left
 # outside. Each ray's arithmetic is unchanged (the same bits).
 _BLOCK_RAYS = 4096
+
+
+def _scratch_rows(lens):  # pragma: no cover - compiled
+    """Rows of scratch :func:`_surfaces` needs: 13 with an aspheric surface, else 3."""
+    return 13 if lens[7].any() else 3
 
 
 def _kernel(x, y, z, dx, dy, dz, st, died, lens):  # pragma: no cover - compiled
@@ -671,7 +677,8 @@ def _kernel(x, y, z, dx, dy, dz, st, died, lens):  # pragma: no cover - compiled
     """
     n = x.shape[0]
     m = min(n, _BLOCK_RAYS)
-    redo, flags, work = np.zeros(m, np.bool_), np.zeros(m, np.bool_), np.empty((13, m))
+    work = np.empty((_scratch_rows(lens), m))
+    redo, flags = np.zeros(m, np.bool_), np.zeros(m, np.bool_)
     for lo in range(0, n, _BLOCK_RAYS):
         hi = min(n, lo + _BLOCK_RAYS)
         _surf(
@@ -699,7 +706,7 @@ def _kernel_blocks(o, d, out_o, out_d, st, died, lens, runs):  # pragma: no cove
         redo, flags, work = (
             np.zeros(_BLOCK_RAYS, np.bool_),
             np.zeros(_BLOCK_RAYS, np.bool_),
-            np.empty((13, _BLOCK_RAYS)),
+            np.empty((_scratch_rows(lens), _BLOCK_RAYS)),
         )
         for b in range(r * blocks // runs, (r + 1) * blocks // runs):
             lo = b * _BLOCK_RAYS
@@ -729,6 +736,7 @@ def _kernel_blocks(o, d, out_o, out_d, st, died, lens, runs):  # pragma: no cove
                 out_d[lo + i, 0], out_d[lo + i, 1], out_d[lo + i, 2] = dx[i], dy[i], dz[i]
 
 
+_scratch_rows = None if numba is None else _jit(_scratch_rows)
 _surf = None if numba is None else numba.njit(fastmath=False, error_model="numpy")(_surfaces)
 _block = None if numba is None else numba.njit(fastmath=False, error_model="numpy")(_kernel)
 # one block of rays through every surface, serially: the render kernel's tracer
