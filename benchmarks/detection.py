@@ -10,7 +10,7 @@ Three kinds of image set:
   0.7 px and 8-bit noise. Truth: ``projectPoints`` of the corners.
 * ``camval-dgauss``: camval's geometric render of the 50 mm double-Gauss (1280 x
   960, 16 spp, sensor noise); truth: ``truth.json``'s PSF-centroid corners.
-* real photographs in ``../shared/real-captures/`` (no truth: reprojection RMS).
+* real photographs in ``tests/data/real-captures/`` (no truth: reprojection RMS).
 
 For each detector: boards found, corner error against truth (RMS, max), the
 calibration that follows (plain ``calibrateCamera``, 5 coefficients: RMS, fx,
@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from tests.outside_camera import brown_set  # noqa: E402
 
-REAL = ROOT.parent / "shared" / "real-captures"
+REAL = ROOT / "tests" / "data" / "real-captures"
 
 
 # --------------------------------------------------------------------- image sets

@@ -6,7 +6,7 @@ dependency. Run this script in a separate environment that has it::
     python3 -m venv /tmp/refvenv && /tmp/refvenv/bin/pip install optiland==0.6.3
     /tmp/refvenv/bin/python benchmarks/reference_paraxial.py
 
-It reads the pbrt tables in ../shared/reference-lenses with its own minimal parser
+It reads the pbrt tables in tests/data/reference-lenses with its own minimal parser
 (no camval code), builds each lens in Optiland with the indices as given, the stop
 floating at its full diameter, and writes tests/data/reference_paraxial.json, the
 golden values that tests/optics/test_reference_lenses.py compares camval with.
@@ -25,7 +25,7 @@ from optiland.materials import IdealMaterial
 from optiland.physical_apertures import RadialAperture
 
 ROOT = Path(__file__).resolve().parents[1]
-LENSES = ROOT.parent / "shared" / "reference-lenses"
+LENSES = ROOT / "tests" / "data" / "reference-lenses"
 OUT = ROOT / "tests" / "data" / "reference_paraxial.json"
 NAMES = ["dgauss.50mm", "telephoto.250mm", "wide.22mm", "fisheye.10mm"]
 

@@ -8,8 +8,10 @@ import pytest
 from camval.optics import Material, Prescription, Surface
 
 ROOT = Path(__file__).resolve().parents[1]
-SHARED_LENSES = ROOT.parent / "shared" / "reference-lenses"
 DATA = Path(__file__).resolve().parent / "data"
+# pbrt-v4-scenes lens tables and real board photographs: provenance and licence beside them
+PBRT_TABLES = DATA / "reference-lenses"
+REAL_CAPTURES = DATA / "real-captures"
 PBRT_NAMES = ["dgauss.50mm", "telephoto.250mm", "wide.22mm", "fisheye.10mm"]
 
 
@@ -26,10 +28,9 @@ def make_lens(rows, stop_first=True, stop_semi=2.0, stop_gap=1.0, name="test"):
 
 
 @pytest.fixture
-def shared_lenses() -> Path:
-    if not SHARED_LENSES.is_dir():
-        pytest.fail(f"../shared/reference-lenses not found at {SHARED_LENSES}")
-    return SHARED_LENSES
+def pbrt_tables() -> Path:
+    """The pbrt lens tables, as copied from pbrt-v4-scenes (tests/data/reference-lenses)."""
+    return PBRT_TABLES
 
 
 def tiny_render_args(out_dir: Path, lens: str = "dgauss.50mm") -> list[str]:

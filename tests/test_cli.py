@@ -10,7 +10,7 @@ import pytest
 
 from camval.cli import main
 from camval.optics import load_lens, paraxial_analysis
-from tests.conftest import SHARED_LENSES
+from tests.conftest import PBRT_TABLES
 
 
 def run(capsys, *argv):
@@ -72,7 +72,7 @@ def test_lens_info_infinity_is_json_null(capsys):
 
 
 def test_lens_info_table_and_path(capsys):
-    code, out, _ = run(capsys, "lens", "info", str(SHARED_LENSES / "wide.22mm.dat"))
+    code, out, _ = run(capsys, "lens", "info", str(PBRT_TABLES / "wide.22mm.dat"))
     assert code == 0
     assert "EFL" in out and "22.0234" in out
 
@@ -83,7 +83,7 @@ def test_convert_and_reload(capsys, tmp_path):
         capsys,
         "lens",
         "convert",
-        str(SHARED_LENSES / "dgauss.dat"),
+        str(PBRT_TABLES / "dgauss.dat"),
         str(out_file),
         "--dat-convention",
         "separation-before",
@@ -98,11 +98,11 @@ def test_convert_and_reload(capsys, tmp_path):
     ("argv", "match"),
     [
         (["lens", "info", "nosuchlens"], "not a shipped lens name"),
-        (["lens", "info", str(SHARED_LENSES / "dgauss.dat")], "separation BEFORE"),
+        (["lens", "info", str(PBRT_TABLES / "dgauss.dat")], "separation BEFORE"),
         (["lens", "info", "dgauss.50mm", "--f-number", "1.2"], "faster than"),
         (["lens", "info", "dgauss.50mm", "--focus-mm", "100"], "closer than the lens can focus"),
         (
-            ["lens", "convert", str(SHARED_LENSES / "dgauss.50mm.dat"), "/nonexistent/dir/x.toml"],
+            ["lens", "convert", str(PBRT_TABLES / "dgauss.50mm.dat"), "/nonexistent/dir/x.toml"],
             "does not exist",
         ),
     ],

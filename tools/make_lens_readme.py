@@ -67,11 +67,11 @@ equal to what camval computes.
 ## The pbrt lenses
 
 `dgauss.50mm`, `telephoto.250mm`, `wide.22mm` and `fisheye.10mm` are the pbrt-v4
-lens tables of `../shared/reference-lenses/` (provenance, commits and licence
+lens tables of `tests/data/reference-lenses/` in the repository (provenance, commits and licence
 situation in its SOURCES.md, repeated in each file's `[source]` table), converted
 with
 
-    camval lens convert ../shared/reference-lenses/NAME.dat lenses/NAME.toml --abbe-from-catalog
+    camval lens convert tests/data/reference-lenses/NAME.dat lenses/NAME.toml --abbe-from-catalog
 
 pbrt gives one index per glass and names no glass. The index is kept exactly as
 pbrt gives it (so the d-line values above are the design's). Each glass gets the

@@ -13,17 +13,15 @@ from camval.cli import main
 from camval.detect.checkerboard import Detection, DetectionError, detect_checkerboard
 from camval.detect.images import detect_in_images
 from camval.targets.definitions import load_target
-from tests.conftest import ROOT
+from tests.conftest import REAL_CAPTURES
 from tests.outside_camera import brown_set
 
-REAL = ROOT.parent / "shared" / "real-captures"
 SQUARE_MM = 25.4
 
 
 def real_dir(name: str) -> Path:
-    d = REAL / name
-    if not d.is_dir():
-        pytest.fail(f"../shared/real-captures/{name} not found at {d}")
+    d = REAL_CAPTURES / name
+    assert d.is_dir(), d
     return d
 
 

@@ -48,8 +48,8 @@ def first_info(p):
 
 
 @pytest.mark.parametrize("name", PBRT_NAMES)
-def test_dat_to_toml_round_trip(name, shared_lenses, tmp_path):
-    dat = read_pbrt_dat(shared_lenses / f"{name}.dat")
+def test_dat_to_toml_round_trip(name, pbrt_tables, tmp_path):
+    dat = read_pbrt_dat(pbrt_tables / f"{name}.dat")
     out = write_lens_toml(dat, tmp_path / f"{name}.toml")
     back = read_lens(out)
     assert first_info(back) == first_info(dat)

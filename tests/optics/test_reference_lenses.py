@@ -1,5 +1,5 @@
 """The shipped pbrt lenses against an established optical design engine (Optiland),
-the figures of ../shared/reference-lenses/SOURCES.md, and the pbrt source tables."""
+the figures of tests/data/reference-lenses/SOURCES.md, and the pbrt source tables."""
 
 from __future__ import annotations
 
@@ -49,9 +49,9 @@ def test_against_sources_table(name):
 
 
 @pytest.mark.parametrize("name", PBRT_NAMES)
-def test_shipped_toml_equals_pbrt_table(name, shared_lenses):
+def test_shipped_toml_equals_pbrt_table(name, pbrt_tables):
     shipped = load_lens(name)
-    table = read_pbrt_dat(shared_lenses / f"{name}.dat")
+    table = read_pbrt_dat(pbrt_tables / f"{name}.dat")
     assert len(shipped.surfaces) == len(table.surfaces)
     for a, b in zip(shipped.surfaces, table.surfaces, strict=True):
         assert (a.radius_mm, a.semi_diameter_mm, a.is_stop, a.material.n_d) == (
@@ -70,9 +70,9 @@ def test_shipped_toml_equals_pbrt_table(name, shared_lenses):
 
 
 @pytest.mark.parametrize("name", PBRT_NAMES)
-def test_unscaled_axpos_files(name, shared_lenses):
+def test_unscaled_axpos_files(name, pbrt_tables):
     stem = name.split(".")[0]
-    unscaled = shared_lenses / f"{stem}.dat"
+    unscaled = pbrt_tables / f"{stem}.dat"
     with pytest.raises(LensFileError, match="separation BEFORE"):
         read_pbrt_dat(unscaled)
     converted = paraxial_analysis(read_pbrt_dat(unscaled, convention="separation-before"))
@@ -84,10 +84,10 @@ def test_unscaled_axpos_files(name, shared_lenses):
     assert converted.f_number == pytest.approx(scaled.f_number, rel=2e-3)
 
 
-def test_scaled_file_with_axpos_header_is_read_as_pbrt_does(shared_lenses):
+def test_scaled_file_with_axpos_header_is_read_as_pbrt_does(pbrt_tables):
     # dgauss.50mm.dat's header says "axpos" but its numbers follow pbrt's convention
-    assert "axpos" in (shared_lenses / "dgauss.50mm.dat").read_text()
-    d = paraxial_analysis(read_pbrt_dat(shared_lenses / "dgauss.50mm.dat"))
+    assert "axpos" in (pbrt_tables / "dgauss.50mm.dat").read_text()
+    d = paraxial_analysis(read_pbrt_dat(pbrt_tables / "dgauss.50mm.dat"))
     assert d.efl_mm == pytest.approx(50.358, abs=1e-3)
 
 

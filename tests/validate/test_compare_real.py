@@ -1,7 +1,7 @@
 """camval.compare_real and camval compare-real on real photographs (the LifeCam set).
 
 The reference is plain OpenCV, computed here: findChessboardCornersSB with
-CALIB_CB_ACCURACY and calibrateCamera on the same images (../shared/real-captures/SOURCES.md).
+CALIB_CB_ACCURACY and calibrateCamera on the same images (tests/data/real-captures/SOURCES.md).
 """
 
 from __future__ import annotations
@@ -18,9 +18,8 @@ import pytest
 
 import camval
 from camval.cli import main
-from tests.conftest import ROOT
+from tests.conftest import REAL_CAPTURES, ROOT
 
-REAL_CAPTURES = ROOT.parent / "shared" / "real-captures"
 SCHEMA = ROOT / "camval" / "report" / "schema.json"
 BOARD = (10, 10)  # inner corners (SOURCES.md)
 SQUARE_MM = 25.4
@@ -42,8 +41,6 @@ def board_toml(path: Path, inner=BOARD) -> Path:
 @pytest.fixture(scope="module")
 def checkerboard_dir() -> Path:
     d = REAL_CAPTURES / "lifecam-checkerboard-640x480"
-    if not d.is_dir():
-        pytest.fail(f"../shared/real-captures not found at {d}")
     assert len(list(d.glob("*.png"))) == 14, d
     return d
 
