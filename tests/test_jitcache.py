@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -78,3 +80,120 @@ def test_a_kernel_inlining_a_changed_file_is_recompiled(tmp_path):
     os.utime(dep, (st.st_mtime + 10, st.st_mtime + 10))
     assert value("plain") == "1"  # numba's own check: the stale kernel
     assert value("guard") == "2"  # dropped and compiled again
+
+
+KERNEL_MODULES = ("camval.trace.fused", "camval.render.fused")
+
+
+@functools.cache
+def _camval_imports(module_file: Path) -> dict[str, tuple[Path, str]]:
+    """``name -> (file, name there)`` of every ``from camval... import`` in a file."""
+    import ast
+    import importlib.util
+
+    found = {}
+    for node in ast.walk(ast.parse(module_file.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("camval"):
+            origin = Path(importlib.util.find_spec(node.module).origin).resolve()
+            for alias in node.names:
+                found[alias.asname or alias.name] = (origin, alias.name)
+    return found
+
+
+def _defining_file(module_file: Path, name: str) -> Path:
+    """The file that defines ``name`` for a module, followed through its imports."""
+    while name in _camval_imports(module_file):
+        module_file, name = _camval_imports(module_file)[name]
+    return module_file
+
+
+def _compiled_in(module) -> set[Path]:
+    """Files whose functions or constants the module's numba kernels compile in.
+
+    From the kernels themselves: every global a compiled function loads (its nested
+    code included), followed into the functions and kernels it calls; a function
+    counts by the file that defines it, a constant (numba freezes globals) by the file
+    that assigns it, through the imports.
+    """
+    import dis
+    import inspect
+
+    from numba.core.dispatcher import Dispatcher
+
+    package = Path(inspect.getfile(drop_stale_kernels)).resolve().parent
+    files: set[Path] = set()
+    seen: set[object] = set()
+
+    def codes(code):
+        yield code
+        for const in code.co_consts:
+            if inspect.iscode(const):
+                yield from codes(const)
+
+    def walk(func):
+        if func in seen:
+            return
+        seen.add(func)
+        own = Path(inspect.getfile(func)).resolve()
+        files.add(own)
+        for code in codes(func.__code__):
+            for ins in dis.get_instructions(code):
+                if ins.opname not in ("LOAD_GLOBAL", "LOAD_NAME"):
+                    continue
+                value = func.__globals__.get(ins.argval, seen)
+                if value is seen or inspect.ismodule(value):
+                    continue  # a builtin, or math / numpy / numba
+                target = value.py_func if isinstance(value, Dispatcher) else value
+                if inspect.isfunction(target):
+                    walk(target)
+                else:
+                    files.add(_defining_file(own, ins.argval))
+
+    kernels = [v for v in vars(module).values() if isinstance(v, Dispatcher)]
+    assert kernels, module.__name__
+    for kernel in kernels:
+        walk(kernel.py_func)
+    return {f for f in files if f.is_relative_to(package)}
+
+
+def _declared(module_name: str) -> tuple[Path, list[Path]]:
+    """What a fresh import of the module hands to drop_stale_kernels."""
+    import importlib.util
+
+    import camval.jitcache
+
+    origin = importlib.util.find_spec(module_name).origin
+    spec = importlib.util.spec_from_file_location("_fresh_" + module_name.replace(".", "_"), origin)
+    calls = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(
+            camval.jitcache,
+            "drop_stale_kernels",
+            lambda module_file, depends_on: calls.append((module_file, list(depends_on))) or [],
+        )
+        spec.loader.exec_module(importlib.util.module_from_spec(spec))
+    (call,) = calls
+    return Path(call[0]).resolve(), [Path(p).resolve() for p in call[1]]
+
+
+@pytest.mark.parametrize("module_name", KERNEL_MODULES)
+def test_each_kernel_module_names_every_file_it_compiles_in(module_name):
+    """The dependency list of drop_stale_kernels against the files the kernels inline.
+
+    Derived from the compiled functions: the tracer kernels inline tracer.py (its
+    Newton constants, the status codes, _asphere_start); the render kernels the
+    fused tracer and, through it, tracer.py.
+    """
+    import importlib
+
+    module = importlib.import_module(module_name)
+    own = Path(module.__file__).resolve()
+    inlined = _compiled_in(module) - {own}
+    trace = own.parents[1] / "trace"
+    assert {trace / "tracer.py"} <= inlined  # the walk finds what the module docs say
+    if module_name == "camval.render.fused":
+        assert {trace / "fused.py", trace / "tracer.py"} <= inlined
+    module_file, depends_on = _declared(module_name)
+    assert module_file == own
+    assert all(p.is_file() for p in depends_on), depends_on  # a missing file disables it
+    assert inlined <= set(depends_on), sorted(str(p) for p in inlined - set(depends_on))

@@ -131,6 +131,9 @@ class ViewResult:
     square_px, sharpness_px : float or None
         The detection's imaged square size and edge width (see
         :class:`~camval.detect.checkerboard.Detection`).
+    accuracy_path : str
+        Which detection path produced the corners (a key of
+        :data:`~camval.detect.checkerboard.ACCURACY_PATHS`; ``""`` when not found).
     """
 
     image: str
@@ -141,6 +144,7 @@ class ViewResult:
     dropped_corners: tuple[int, ...] = ()
     square_px: float | None = None
     sharpness_px: float | None = None
+    accuracy_path: str = ""
 
 
 @dataclass(frozen=True)
@@ -232,6 +236,7 @@ class CalibrationResult:
                     "dropped_corners": list(v.dropped_corners),
                     "square_px": v.square_px,
                     "sharpness_px": v.sharpness_px,
+                    "accuracy_path": v.accuracy_path,
                 }
                 for v in self.views
             ],

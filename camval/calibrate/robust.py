@@ -76,7 +76,12 @@ def calibrate_once(
     else:
         raise CamvalError(f"unknown solver {solver!r}; use 'opencv' or 'torch'")
     views = [
-        replace(v, square_px=d.square_px, sharpness_px=d.sharpness_px)
+        replace(
+            v,
+            square_px=d.square_px,
+            sharpness_px=d.sharpness_px,
+            accuracy_path=d.accuracy_path,
+        )
         for v, d in zip(result.views, detections, strict=True)
     ]
     return replace(result, views=views)

@@ -26,6 +26,7 @@ import numpy as np
 from camval.errors import CamvalError
 
 __all__ = [
+    "ACCURACY_PATHS",
     "Detection",
     "DetectionError",
     "canonical_order",
@@ -39,6 +40,17 @@ __all__ = [
 
 SUBPIX_HALF_WINDOW_PX = (7, 7)
 """Half size of ``cornerSubPix``'s search window (the window is 15 x 15 px)."""
+
+
+ACCURACY_PATHS = {
+    "sb-accuracy-region": "SB accuracy pass in the board's region",
+    "sb-exhaustive-accuracy-region": "SB exhaustive accuracy pass there",
+    "sb-exhaustive-accuracy-image": "SB exhaustive accuracy pass on the whole image",
+    "cornersubpix-after-sb": "cornerSubPix on the linear image",
+    "cornersubpix-after-classic": "classic finder; cornerSubPix on the linear image",
+    "charuco": "ChArUco detector (corners interpolated from the markers)",
+}
+"""Every value of :attr:`Detection.accuracy_path`: the step that placed the corners."""
 
 
 class DetectionError(CamvalError, ValueError):
@@ -71,7 +83,14 @@ class Detection:
         image, above ~3 blurred. For a board not found, an estimate over the
         whole image (edge contrast over the steepest gradients).
     method : str
-        How the corners were found and refined.
+        How the corners were found and refined (a sentence).
+    accuracy_path : str
+        The step that placed the returned corners, one key of
+        :data:`ACCURACY_PATHS` ("" when not found): SB's accuracy pass in the
+        board's region (``"sb-accuracy-region"``), its exhaustive form there or on
+        the whole image, ``cornerSubPix`` where every SB accuracy pass failed
+        (``"cornersubpix-after-sb"``) or after the classic finder, or the ChArUco
+        detector.
     """
 
     image: str
@@ -83,6 +102,7 @@ class Detection:
     square_px: float | None = None
     sharpness_px: float | None = None
     method: str = ""
+    accuracy_path: str = ""
 
 
 def _not_found(
@@ -217,8 +237,10 @@ def _accurate_sb(
 ) -> tuple[np.ndarray | None, str]:
     """SB's accuracy pass in a region about the located board (a quarter of the cost).
 
-    ``image`` is the linear image, ``gray`` its 8-bit scaling; after an exhaustive
-    search located the board, only the exhaustive pass is tried.
+    Returns the corners and the key of :data:`ACCURACY_PATHS` naming the pass that
+    gave them, or ``(None, "")``. ``image`` is the linear image, ``gray`` its 8-bit
+    scaling; after an exhaustive search located the board, only the exhaustive pass
+    is tried.
 
     A result that is not the located grid (SB can latch on a grid shifted by a
     square where a board's edge meets a dark background) is refused.
@@ -235,21 +257,19 @@ def _accurate_sb(
     # of a wide or vignetted frame keeps its grey levels (the whole frame's range
     # would leave it a few dozen)
     roi = to_uint8(np.ascontiguousarray(image[y0:y1, x0:x1]))
-    passes = (
-        [] if exhaustive else [(cv2.CALIB_CB_ACCURACY, "SB accuracy pass in the board's region")]
-    )
+    passes = [] if exhaustive else [(cv2.CALIB_CB_ACCURACY, "sb-accuracy-region")]
     passes.append(
-        (cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE, "SB exhaustive accuracy pass there")
+        (cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE, "sb-exhaustive-accuracy-region")
     )
-    for flags, what in passes:
+    for flags, path in passes:
         c = _sb(roi, pattern, flags)
         if c is not None:
             c = _same_grid(c + np.array([x0, y0], dtype=np.float64), located, square)
             if c is not None:
-                return c, what
+                return c, path
     c = _sb(gray, pattern, cv2.CALIB_CB_ACCURACY | cv2.CALIB_CB_EXHAUSTIVE)
     if c is not None and (c := _same_grid(c, located, square)) is not None:
-        return c, "SB exhaustive accuracy pass on the whole image"
+        return c, "sb-exhaustive-accuracy-image"
     return None, ""
 
 
@@ -288,15 +308,19 @@ def detect_checkerboard(
     g = to_uint8(image)
     size = (g.shape[1], g.shape[0])
     n = inner_corners[0] * inner_corners[1]
-    corners, how = None, ""
+    corners, how, path = None, "", ""
     if method == "sb":
         located, found_how = _locate(g, inner_corners)
         if located is not None:
-            corners, how = _accurate_sb(image, g, inner_corners, located, "exhaustive" in found_how)
+            corners, path = _accurate_sb(
+                image, g, inner_corners, located, "exhaustive" in found_how
+            )
+            how = ACCURACY_PATHS.get(path, "")
             if corners is None:
                 half = _window_from_squares(located, inner_corners)
                 corners = refine_corners(image, located, half_window_px=half)
-                how = f"cornerSubPix on the linear image ({2 * half + 1} px window)"
+                path = "cornersubpix-after-sb"
+                how = f"{ACCURACY_PATHS[path]} ({2 * half + 1} px window)"
             how = f"{found_how}; {how}"
     elif method == "subpix":
         ok, c = cv2.findChessboardCorners(
@@ -304,7 +328,8 @@ def detect_checkerboard(
         )
         if ok and c is not None and len(c) == n:
             corners = refine_corners(image, c.reshape(-1, 2))
-            how = "classic finder; cornerSubPix on the linear image"
+            path = "cornersubpix-after-classic"
+            how = ACCURACY_PATHS[path]
     else:
         raise CamvalError(f"unknown detection method {method!r}; use 'sb' or 'subpix'")
     if corners is None:
@@ -330,6 +355,7 @@ def detect_checkerboard(
         square_px=square,
         sharpness_px=sharp,
         method=how,
+        accuracy_path=path,
     )
 
 
@@ -493,5 +519,11 @@ def detect_charuco(
         count = 0 if ids is None else len(ids)
         return _not_found(name, f"{count} ChArUco corners found, need {min_corners}", size)
     return Detection(
-        name, True, corners.reshape(-1, 2).astype(np.float64), ids.ravel().astype(int), "", size
+        name,
+        True,
+        corners.reshape(-1, 2).astype(np.float64),
+        ids.ravel().astype(int),
+        "",
+        size,
+        accuracy_path="charuco",
     )

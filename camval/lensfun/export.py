@@ -40,6 +40,7 @@ infinity written as 1000 as lensfun's database does.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import secrets
@@ -912,6 +913,8 @@ def check_writable(path: str | Path) -> Path:
     if out.is_dir():
         raise LensfunError(f"{out}: is a folder; give a file name such as profile.xml")
     parent = out.parent
+    if parent.exists() and not parent.is_dir():
+        raise LensfunError(f"{out}: {parent} is a file, not a folder")
     if not parent.is_dir():
         raise LensfunError(f"{out}: the folder {parent} does not exist")
     if not os.access(parent, os.W_OK):
@@ -947,12 +950,18 @@ def write_lensfun_xml(export: LensfunExport, path: str | Path, *, validate: bool
             _validate(tmp, export)
         os.replace(tmp, out)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        _remove(tmp)
         raise LensfunError(f"{out}: cannot write ({exc.strerror})") from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        _remove(tmp)
         raise
     return out
+
+
+def _remove(tmp: Path) -> None:
+    """Delete the temporary file if there is one (a name too long to create is no file)."""
+    with contextlib.suppress(OSError):
+        tmp.unlink(missing_ok=True)
 
 
 def _validate(tmp: Path, export: LensfunExport) -> None:

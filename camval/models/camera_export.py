@@ -198,6 +198,8 @@ def _num(v: float) -> str:
 def _atomic_write(path: Path, writer: Callable[[Path], None], suffix: str) -> None:
     """Write through a temporary file in the same folder, then rename over ``path``."""
     parent = path.parent if str(path.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise CameraExportError(f"{path}: {parent} is a file, not a folder")
     if not parent.is_dir():
         raise CameraExportError(f"{path}: the folder {parent} does not exist")
     if path.is_dir():

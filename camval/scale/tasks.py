@@ -98,6 +98,30 @@ def _lens_sha256(lens: str) -> str | None:
         return None
 
 
+def _target_sha256(target: Any) -> list[str | None] | None:
+    """sha256 of the target file(s) a validate task renders, as ``load_target`` finds them.
+
+    A path, or a shipped target's file; ``"auto"`` stands for the shipped boards it
+    chooses from. None where the task names no target (``check-model``).
+    """
+    if target is None:
+        return None
+    from camval.resources import data_dir
+    from camval.validate.run import AUTO_TARGETS
+
+    out = []
+    for name in AUTO_TARGETS if target == "auto" else (target,):
+        path = Path(name)
+        if not path.is_file():
+            try:
+                path = data_dir("synthetic_targets") / f"{name}.toml"
+            except FileNotFoundError:
+                out.append(None)
+                continue
+        out.append(_file_sha256(path))
+    return out
+
+
 def _jsonable(value: Any) -> Any:
     """Options as canonical JSON data (tuples to lists, non-finite floats to strings)."""
     if isinstance(value, dict):
@@ -131,9 +155,10 @@ def input_hash(task: Task) -> str:
 
     The hash covers the camval version, the kind of task, the lens argument and the
     sha256 of the lens file, every option (defaults filled in, so an option given
-    at its default value hashes as one left out), and the sha256 of the files the
-    options name (``tolerances``, the claimed model). Two runs with equal hashes give
-    the same entry, so ``--resume`` may keep it.
+    at its default value hashes as one left out), the entry's label, and the sha256
+    of the files the options name (``tolerances``, the ``target`` board, shipped or a
+    path, and the claimed model). Two runs with equal hashes give the same entry, so
+    ``--resume`` may keep it.
 
     Parameters
     ----------
@@ -146,13 +171,15 @@ def input_hash(task: Task) -> str:
     """
     from camval import __version__
 
+    options = _all_options(task)
     doc = {
         "camval_version": __version__,
         "kind": task.kind,
         "lens": task.lens,
         "lens_sha256": _lens_sha256(task.lens),
-        "options": _jsonable(_all_options(task)),
+        "options": _jsonable(options),
         "tolerances_sha256": _file_sha256(task.options.get("tolerances")),
+        "target_sha256": _target_sha256(options.get("target")),
         "claimed": task.claimed,
         "claimed_sha256": _file_sha256(task.claimed),
         "label": task.label,

@@ -136,6 +136,8 @@ def test_cli_calibrate_and_vignetting(tmp_path, capsys):
         assert key in doc
     assert doc["image_size"] == [640, 480] and len(doc["views"]) == 8
     assert {"image", "found", "rms_px"} <= set(doc["views"][0])
+    # every board of these sharp renders is found by SB's accuracy pass in its region
+    assert [v["accuracy_path"] for v in doc["views"]] == ["sb-accuracy-region"] * 8
     truth = json.loads((tmp_path / "set" / "truth.json").read_text())
     assert doc["fx"] == pytest.approx(truth["f_eq_mm"] / truth["pixel_pitch_mm"], rel=0.01)
     import cv2

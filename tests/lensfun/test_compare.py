@@ -26,7 +26,7 @@ HALF_SHORT_MM = 12.0  # crop 1, 3:2: half of 24 mm
 HALF_DIAG_MM = 0.5 * math.hypot(36.0, 24.0)
 
 
-def _xml(path, focal, *, ptlens=None, pa=None):
+def _xml(path, focal, *, ptlens=None, pa=None, distance_m=1000):
     cal = []
     if ptlens is not None:
         a, b, c = ptlens
@@ -34,7 +34,7 @@ def _xml(path, focal, *, ptlens=None, pa=None):
     if pa is not None:
         k1, k2, k3 = pa
         cal.append(
-            f'<vignetting model="pa" focal="{focal}" aperture="8" distance="1000" '
+            f'<vignetting model="pa" focal="{focal}" aperture="8" distance="{distance_m}" '
             f'k1="{k1!r}" k2="{k2!r}" k3="{k3!r}"/>'
         )
     path.write_text(
@@ -46,10 +46,10 @@ def _xml(path, focal, *, ptlens=None, pa=None):
     return path
 
 
-def _ptlens_fit():
+def _ptlens_fit(focus_mm=None):
     """ptlens terms fitted to the traced mapping in lensfun's units (linear least squares)."""
     p = load_lens(LENS)
-    curve = distortion_curve(p, field_deg=np.linspace(0.5, 22.9, 80))
+    curve = distortion_curve(p, field_deg=np.linspace(0.5, 22.9, 80), focus_mm=focus_mm)
     keep = curve.image_height_mm <= HALF_DIAG_MM
     ideal = curve.ideal_height_mm[keep]
     h = curve.image_height_mm[keep]
@@ -198,3 +198,60 @@ def test_an_exported_profile_passes_check_model_on_its_own_lens(tmp_path):
     # the export's ptlens fit at infinity is 0.4 um; the comparison refits the scale
     assert by["lensfun_distortion_max"].value < 0.002
     assert all(c.value < 0.02 for n, c in by.items() if n.startswith("lensfun_vignetting"))
+
+
+def test_distance_m_sets_the_focus_of_every_comparison(tmp_path, capsys):
+    """--distance-m 0.45: a profile of the prescription focused at 450 mm agrees with it.
+
+    Its ptlens terms are fitted to the chief rays traced at 450 mm and its falloff to
+    the relative illumination there (the optics API directly). Focused at 450 mm the
+    lens distorts by -2.32 % at 21.6 mm image height against -1.79 % at infinity, its
+    f_eq is 58.76 mm (51.57 at infinity), and the RI at f/8 in the corner is 0.854
+    (0.804 at infinity): a run that ignored --distance-m, or read it as millimetres,
+    compares another setting and says so in the numbers below.
+    """
+    focus_mm = 450.0
+    p = load_lens(LENS)
+    terms, resid_mm, _, scale = _ptlens_fit(focus_mm)
+    ri = relative_illumination(
+        p, heights=21, max_height_mm=HALF_DIAG_MM, f_number=8.0, focus_mm=focus_mm
+    )
+    r2 = (ri.image_height_mm / HALF_DIAG_MM) ** 2
+    k, *_ = np.linalg.lstsq(
+        np.stack([r2, r2**2, r2**3], 1), ri.relative_illumination - 1, rcond=None
+    )
+    focal = round(distortion_curve(p, field_deg=[1.0]).f_eq_mm, 2)  # 51.57: the lens's own
+    pa = tuple(float(x) for x in k)
+    xml = _xml(tmp_path / "near.xml", focal, ptlens=terms, pa=pa, distance_m=0.45)
+    out = tmp_path / "rep"
+    argv = ["check-model", LENS, "--lensfun", "fitted", "--lensfun-xml", str(xml)]
+    code = main([*argv, "--distance-m", "0.45", "--json", "-o", str(out)])
+    doc = json.loads(capsys.readouterr().out)
+    assert code == 0 and doc["passed"]
+    settings = json.loads((out / "report.json").read_text())["lenses"][0]["settings"]
+    near = distortion_curve(p, field_deg=np.linspace(0.0, 24.0, 481), focus_mm=focus_mm)
+    far = distortion_curve(p, field_deg=np.linspace(0.0, 24.0, 481))
+    assert settings["focus_mm"] == focus_mm
+    assert settings["f_eq_mm"] == pytest.approx(near.f_eq_mm, rel=1e-12)
+    assert near.f_eq_mm > far.f_eq_mm + 7.0  # 58.76 against 51.57 mm
+    # the prescription's distortion in the report is the lens's at 450 mm
+    d = doc["lensfun"]["distortion"]
+    heights = np.array([q["image_height_mm"] for q in d["curve"][1:]])
+    reported = np.array([q["prescription_pct"] for q in d["curve"][1:]])
+
+    def pct(c):
+        h = c.image_height_mm[1:]
+        return np.interp(heights, h, 100 * (h / c.ideal_height_mm[1:] - 1))
+
+    assert np.abs(reported - pct(near)).max() < 1e-4  # measured 2.1e-5 %
+    assert np.abs(pct(near) - pct(far)).max() > 0.4  # 0.53 % apart at the corner
+    # the profile made at 450 mm matches there to its fit residual (1.3e-3 mm, the
+    # fit's 1.2e-3 mm)
+    assert d["max_difference_mm"] <= 2 * resid_mm + 2e-5
+    assert d["focal_scale"] == pytest.approx(scale, abs=2e-5)
+    # the falloff comparison at that distance, against the RI traced at 450 mm
+    (v,) = doc["lensfun"]["vignetting"]
+    assert (v["f_number"], v["distance_m"]) == (8.0, 0.45)
+    assert v["max_difference"] < 0.003  # measured 0.0013
+    corner = relative_illumination(p, heights=2, max_height_mm=HALF_DIAG_MM, f_number=8.0)
+    assert ri.relative_illumination[-1] - corner.relative_illumination[-1] > 0.04  # 0.050

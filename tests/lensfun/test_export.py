@@ -10,9 +10,7 @@ chief-ray image points of a grid of field directions stand for the board corners
 from __future__ import annotations
 
 import math
-import os
 import re
-import stat
 
 import numpy as np
 import pytest
@@ -435,15 +433,27 @@ def test_cli_unwritable_output(tmp_path, capsys):
     assert rc == 2 and "does not exist" in err and err.count("\n") == 1
     rc, _, err = _run([*base, str(tmp_path)], capsys)
     assert rc == 2 and "is a folder" in err
-    if os.geteuid() != 0:
-        locked = tmp_path / "locked"
-        locked.mkdir()
-        locked.chmod(stat.S_IRUSR | stat.S_IXUSR)
-        try:
-            rc, _, err = _run([*base, str(locked / "p.xml")], capsys)
-            assert rc == 2 and "not writable" in err and err.count("\n") == 1
-        finally:
-            locked.chmod(stat.S_IRWXU)
+    # a "folder" that is a file: refused before any work, for every user (root too)
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    rc, _, err = _run([*base, str(afile / "p.xml")], capsys)
+    assert rc == 2 and f"{afile} is a file, not a folder" in err and err.count("\n") == 1
+    assert afile.read_text() == "keep" and [x.name for x in tmp_path.iterdir()] == ["afile"]
+
+
+def test_a_write_that_fails_for_every_user_is_one_error_and_leaves_nothing(exported, tmp_path):
+    _, e, _ = exported
+    # a name of 255 bytes, the most a folder entry holds: its temporary file's name is
+    # longer, so the write itself fails (ENAMETOOLONG), as root as for anyone
+    out = tmp_path / ("p" * 251 + ".xml")
+    with pytest.raises(LensfunError, match="cannot write") as exc:
+        write_lensfun_xml(e, out)
+    assert str(exc.value).count("\n") == 0 and "too long" in str(exc.value)
+    assert list(tmp_path.iterdir()) == []
+    # the same profile written where it can be: whole, and readable by lensfun
+    good = write_lensfun_xml(e, tmp_path / "p.xml")
+    assert [x.name for x in tmp_path.iterdir()] == ["p.xml"]
+    assert _lensfun_lens(good).model == "camval test dgauss 50"
 
 
 def test_a_rejected_write_leaves_no_partial_file(exported, tmp_path, monkeypatch):

@@ -290,21 +290,20 @@ def test_bad_format_and_unwritable_path(tmp_path):
         export_camera(CAMS["pinhole5"], SIZE, "opencv", tmp_path / "no" / "x.yaml")
     with pytest.raises(CameraExportError, match="is a folder"):
         export_camera(CAMS["pinhole5"], SIZE, "opencv", tmp_path)
-    if os.path.isdir("/proc"):  # not writable even by root
-        with pytest.raises(CameraExportError, match="cannot write"):
-            export_camera(CAMS["pinhole5"], SIZE, "colmap", "/proc/camval-cameras.txt")
-    locked = tmp_path / "locked"
-    locked.mkdir()
-    locked.chmod(0o500)
-    try:
-        if os.access(locked, os.W_OK):
-            pytest.skip("running as a user who can write anywhere")
-        with pytest.raises(CameraExportError, match="cannot write"):
-            export_camera(CAMS["pinhole5"], SIZE, "mrcal", locked / "x.cameramodel")
-        assert os.listdir(locked) == []
-    finally:
-        locked.chmod(0o700)
-    assert os.listdir(tmp_path) == ["locked"]
+    # ways to fail that hold for every user, root included: a "folder" that is a file,
+    # and a name of 255 bytes (the most a folder entry holds) whose temporary file's
+    # name is longer, so that the write itself fails (ENAMETOOLONG)
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    with pytest.raises(CameraExportError, match="is a file, not a folder"):
+        export_camera(CAMS["pinhole5"], SIZE, "colmap", afile / "cameras.txt")
+    for fmt, suffix in (("mrcal", ".cameramodel"), ("opencv", ".yaml")):
+        name = "x" * (255 - len(suffix)) + suffix
+        with pytest.raises(CameraExportError, match="cannot write") as exc:
+            export_camera(CAMS["pinhole5"], SIZE, fmt, tmp_path / name)
+        assert "too long" in str(exc.value) and "\n" not in str(exc.value)
+    # nothing left behind, the file in the way untouched
+    assert os.listdir(tmp_path) == ["afile"] and afile.read_text() == "keep"
 
 
 def test_write_is_atomic_over_an_existing_file(tmp_path):
@@ -367,11 +366,12 @@ def test_cli_writes_each_format(tmp_path, capsys):
     assert rc == 0 and doc["native_model"] == "OPENCV_FISHEYE" and doc["model"] == "fisheye"
 
 
-def test_cli_unwritable_folder_exits_2(capsys):
-    if not os.path.isdir("/proc"):
-        pytest.skip("no /proc")
-    rc, out, err = _cli(["--format", "mrcal", "-o", "/proc/camval.cameramodel"], capsys)
+def test_cli_unwritable_output_exits_2(tmp_path, capsys):
+    # a name of 255 bytes: its temporary file cannot be made, by any user
+    out_path = tmp_path / ("x" * 243 + ".cameramodel")
+    rc, out, err = _cli(["--format", "mrcal", "-o", str(out_path)], capsys)
     assert rc == 2 and out == "" and len(err.strip().splitlines()) == 1 and "cannot write" in err
+    assert os.listdir(tmp_path) == []
 
 
 def test_reader_refuses_unknown_native_models(tmp_path):

@@ -127,10 +127,42 @@ def test_local_cluster_equals_serial(catalog, tmp_path, capsys):
 
 
 def test_a_killed_worker_loses_nothing(catalog, tmp_path):
-    distributed = pytest.importorskip("distributed")
+    """A worker killed while it runs a task: the task runs again elsewhere, nothing is lost.
+
+    The kill comes at a point the test controls, not after a guessed time: every worker
+    holds the first task that starts anywhere (it creates a file exclusively, writes
+    its pid and the lens there, and waits) until the test has killed that worker, so
+    the task is certainly running in it when it dies.
+    """
+    import distributed
+
     _, tasks, serial = catalog
     tasks = tasks[:3]
     out = tmp_path / "killed"
+    held = tmp_path / "held"
+
+    def hold_the_first_task(path):
+        # runs in each worker (pickled by value): the first validate to start anywhere
+        # waits until its process is killed; every later one runs as usual
+        import os
+        import time
+
+        import camval.validate.run as run
+
+        original = run.validate
+
+        def validate(lens, **options):
+            try:
+                fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+            except FileExistsError:
+                return original(lens, **options)
+            os.write(fd, f"{os.getpid()} {lens}\n".encode())
+            os.close(fd)
+            time.sleep(600)  # killed long before; the cluster's close ends it otherwise
+            return original(lens, **options)
+
+        run.validate = validate
+
     with (
         distributed.LocalCluster(
             n_workers=2,
@@ -141,6 +173,9 @@ def test_a_killed_worker_loses_nothing(catalog, tmp_path):
         ) as cluster,
         distributed.Client(cluster) as client,
     ):
+        client.wait_for_workers(2)
+        client.run(hold_the_first_task, str(held))
+        workers = set(client.run(os.getpid).values())
         result = {}
 
         def go():
@@ -150,28 +185,22 @@ def test_a_killed_worker_loses_nothing(catalog, tmp_path):
 
         thread = threading.Thread(target=go)
         thread.start()
-        # wait until both workers are busy, let them work a moment, kill one
-        deadline = time.monotonic() + 60
-        busy = {}
-        while time.monotonic() < deadline:
-            busy = {w: keys for w, keys in client.processing().items() if keys}
-            if len(busy) == 2:
-                break
-            time.sleep(0.1)
-        assert len(busy) == 2, "the workers never both started a task"
-        time.sleep(0.5)
-        victim = sorted(busy)[0]
-        pid = client.run(os.getpid, workers=[victim])[victim]
-        # the tasks it runs as it dies (keys "camval-<task index>-<hash>")
-        lost = [int(str(k).split("-")[1]) for k in client.processing()[victim]]
+        deadline = time.monotonic() + 120
+        while not (held.is_file() and held.read_text().endswith("\n")):
+            assert time.monotonic() < deadline, "no task started"
+            time.sleep(0.05)
+        pid_text, lens = held.read_text().split()
+        pid = int(pid_text)
+        assert pid in workers
         os.kill(pid, signal.SIGKILL)
-        thread.join(timeout=120)
+        thread.join(timeout=180)
         assert not thread.is_alive()
     run = result["run"]
     assert [e["label"] for e in run.entries] == LENSES
     assert _differences(_strip(run.entries), _strip(serial.entries[:3])) == []
-    # the killed worker's task was run again by another process
-    assert lost and all(run.entries[k]["run"]["pid"] != pid for k in lost)
+    # the killed worker's task was run again, by another process, to the same entry
+    entry = run.entries[LENSES.index(lens)]
+    assert entry["exit_code"] in (0, 1) and entry["run"]["pid"] not in (pid, os.getpid())
 
 
 def test_one_bad_lens_alone_is_an_error_as_before(tmp_path, capsys):
@@ -394,3 +423,186 @@ def test_sweep_entries_are_their_own_junit_suites_and_sections():
     assert [s.get("name") for s in suites] == labels
     html = render_html(report)
     assert all(f"<h2>{k}: " in html for k in labels)
+
+
+def _keyword_options(kind):
+    import inspect
+
+    from camval.validate.run import check_model, validate
+
+    func = validate if kind == "validate" else check_model
+    return {
+        name
+        for name, q in inspect.signature(func).parameters.items()
+        if q.kind is inspect.Parameter.KEYWORD_ONLY and name != "progress"
+    }
+
+
+def _claimed_yaml(path, fx=2600.0):
+    import cv2
+    import numpy as np
+
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.write("image_width", 1280)
+    fs.write("image_height", 960)
+    fs.write("camera_matrix", np.array([[fx, 0, 639.5], [0, fx, 479.5], [0, 0, 1]]))
+    fs.write("distortion_coefficients", np.zeros(5))
+    fs.release()
+    return str(path)
+
+
+def test_input_hash_covers_every_option(tmp_path):
+    """Each keyword option of validate and check_model, changed alone, changes the hash.
+
+    The options are read from the functions' signatures: an option added there
+    without a value here fails, so the hash is checked for it too.
+    """
+    from dataclasses import replace
+
+    tolerances = tmp_path / "tol.toml"
+    tolerances.write_text("[tolerances]\n")
+    other = {
+        "validate": {
+            "target": "checkerboard_9x6_60mm",
+            "poses": 7,
+            "model": "thick",
+            "tolerance_px": 0.2,
+            "tolerance_ri": 0.03,
+            "camera_model": "rational8",
+            "solver": "torch",
+            "spp": 8,
+            "size": (320, 241),  # the height alone
+            "pixel_um": 81.0,
+            "f_number": 5.6,
+            "focus_mm": 1000.0,
+            "tolerances": str(tolerances),
+            "seed": 1,
+        },
+        "check-model": {
+            "pixel_um": 6.0,
+            "focus_mm": 1000.0,
+            "f_number": 5.6,
+            "tolerances": str(tolerances),
+        },
+    }
+    claimed = _claimed_yaml(tmp_path / "claimed.yaml")
+    for kind, values in other.items():
+        assert set(values) == _keyword_options(kind), kind
+        (base,) = expand_tasks(
+            ["singlet.bk7"],
+            kind=kind,
+            claimed=[claimed] if kind == "check-model" else None,
+            options=TINY if kind == "validate" else {"pixel_um": None, "tolerances": None},
+        )
+        seen = {base.input_hash}
+        for name, value in values.items():
+            assert base.options.get(name) != value, name
+            h = replace(base, options=base.options | {name: value}).input_hash
+            assert h not in seen, (kind, name)
+            seen.add(h)
+        # the same inputs hash the same: a new Task, the options in another order
+        again = replace(base, options=dict(reversed(list(base.options.items()))))
+        assert again.input_hash == base.input_hash
+
+
+def test_input_hash_follows_every_input_file_the_label_and_the_version(tmp_path, monkeypatch):
+    """The bytes of the lens, target, tolerances and claimed files, the label, the version."""
+    from dataclasses import replace
+
+    import camval
+
+    root = Path(__file__).resolve().parents[2]
+    lens = tmp_path / "l.toml"
+    shutil.copy(root / "lenses" / "singlet.bk7.toml", lens)
+    target = tmp_path / "board.toml"
+    shutil.copy(root / "synthetic_targets" / "checkerboard_9x6_20mm.toml", target)
+    tolerances = tmp_path / "tol.toml"
+    tolerances.write_text("[tolerances]\n")
+    claimed = Path(_claimed_yaml(tmp_path / "claimed.yaml"))
+    (validate_task,) = expand_tasks(
+        [str(lens)], options=TINY | {"target": str(target), "tolerances": str(tolerances)}
+    )
+    (check_task,) = expand_tasks(
+        [str(lens)], kind="check-model", claimed=[str(claimed)], options={"pixel_um": 20.0}
+    )
+    # which task each file is an input of: the target and tolerances are validate's
+    # here, the claimed model check-model's, the lens both
+    inputs_of = {
+        lens: [True, True],
+        target: [True, False],
+        tolerances: [True, False],
+        claimed: [False, True],
+    }
+    for path, expect in inputs_of.items():
+        before = (validate_task.input_hash, check_task.input_hash)
+        text = path.read_text()
+        path.write_text(text)  # the same bytes: the same hash
+        assert (validate_task.input_hash, check_task.input_hash) == before, path.name
+        path.write_text(text + "\n# edited\n")
+        changed = [validate_task.input_hash != before[0], check_task.input_hash != before[1]]
+        assert changed == expect, path.name
+    # a shipped board by name hashes its file; auto hashes the two boards it picks from
+    import camval.resources
+
+    shipped = tmp_path / "shipped"
+    shutil.copytree(root / "synthetic_targets", shipped)
+    real_data_dir = camval.resources.data_dir
+    monkeypatch.setattr(
+        camval.resources,
+        "data_dir",
+        lambda name: shipped if name == "synthetic_targets" else real_data_dir(name),
+    )
+    named = replace(
+        validate_task, options=validate_task.options | {"target": "checkerboard_9x6_20mm"}
+    )
+    auto = replace(validate_task, options=validate_task.options | {"target": "auto"})
+    for board, expect in (
+        ("checkerboard_9x6_20mm", [True, True]),
+        ("checkerboard_9x6_60mm", [False, True]),
+    ):
+        before = (named.input_hash, auto.input_hash)
+        path = shipped / f"{board}.toml"
+        path.write_text(path.read_text() + "\n# edited\n")
+        assert [named.input_hash != before[0], auto.input_hash != before[1]] == expect, board
+    before = validate_task.input_hash
+    assert replace(validate_task, label="other").input_hash != before
+    monkeypatch.setattr(camval, "__version__", camval.__version__ + ".post1")
+    assert validate_task.input_hash != before
+
+
+def test_resume_runs_again_exactly_the_entry_whose_file_changed(tmp_path, monkeypatch):
+    """End to end through run_catalog: edit one input file, resume, that entry alone reruns."""
+    root = Path(__file__).resolve().parents[2]
+    lens = tmp_path / "l.toml"
+    shutil.copy(root / "lenses" / "singlet.bk7.toml", lens)
+    target = tmp_path / "board.toml"
+    shutil.copy(root / "synthetic_targets" / "checkerboard_9x6_20mm.toml", target)
+    tolerances = tmp_path / "tol.toml"
+    tolerances.write_text("[tolerances]\n")
+    claimed = Path(_claimed_yaml(tmp_path / "claimed.yaml"))
+    tasks = [
+        *expand_tasks([str(lens)], options=TINY),
+        *expand_tasks(["achromat.100mm"], options=TINY | {"target": str(target)}),
+        *expand_tasks(["singlet.bk7"], options=TINY | {"tolerances": str(tolerances)}),
+        *expand_tasks(
+            ["dgauss.50mm"], kind="check-model", claimed=[str(claimed)], options={"pixel_um": 20.0}
+        ),
+    ]
+    calls: list[str] = []
+    monkeypatch.setattr(runner_mod, "run_task", lambda t, h: _fake_entry(t, h, calls))
+    out = tmp_path / "run"
+    run_catalog(tasks, out, progress=False)
+    assert calls == ["l.toml", "achromat.100mm", "singlet.bk7", "dgauss.50mm"]
+    calls.clear()
+    assert run_catalog(tasks, out, resume=True, progress=False).ran == []
+    for path, label in (
+        (lens, "l.toml"),
+        (target, "achromat.100mm"),
+        (tolerances, "singlet.bk7"),
+        (claimed, "dgauss.50mm"),
+    ):
+        path.write_text(path.read_text() + "\n# edited\n")
+        run = run_catalog(tasks, out, resume=True, progress=False)
+        assert calls == [label], path.name
+        assert len(run.kept) == 3 and [e["label"] for e in run.entries] == [t.label for t in tasks]
+        calls.clear()

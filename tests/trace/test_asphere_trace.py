@@ -293,6 +293,49 @@ def test_numpy_torch_fused_agree(name, toward):
     assert np.isfinite(t32.origin.numpy()).all()
 
 
+def with_terms_to_a20(p: Prescription) -> Prescription:
+    """``p`` with A14 ... A20 added to every aspheric surface, each worth ~1e-3 mm at its rim."""
+    surfaces = []
+    for s in p.surfaces:
+        if s.is_aspheric:
+            h = s.semi_diameter_mm
+            extra = tuple(sign * 1e-3 / h ** (14 + 2 * j) for j, sign in enumerate((1, -1, 1, -1)))
+            s = replace(s, asphere=(*s.asphere, 0.0, 0.0, 0.0, 0.0, 0.0)[:5] + extra)
+        surfaces.append(s)
+    return replace(p, surfaces=tuple(surfaces))
+
+
+@pytest.mark.parametrize(
+    "name", ["canon.rf16mm.f2.8.stm", "canon.rf50mm.f1.8.stm", "nikon.z14-30mm.f4.s", "to_a20"]
+)
+def test_fused_against_numpy_ray_for_ray_with_terms_beyond_a8(name):
+    """The shipped patent lenses carry A10 and A12 (the fused kernel's 6-term Horner form);
+    ``to_a20`` adds A14 ... A20 to the RF 50 (its 10-term form). Each ray: same fate, same
+    surface, and position and direction within 1e-9 of numpy (measured: bit for bit)."""
+    from camval.trace.fused import trace_rays_fused
+
+    if name == "to_a20":
+        p = with_terms_to_a20(load_lens("canon.rf50mm.f1.8.stm"))
+        assert max(len(s.asphere) for s in p.surfaces) == 9
+    else:
+        p = load_lens(name)
+        assert max(len(s.asphere) for s in p.surfaces) >= 4  # beyond A8 (A4 is the first)
+    par = paraxial_analysis(p)
+    g = lens_geometry(p, par)
+    o, d = random_rays(g, par, 60000, "film", seed=5)
+    # aim through the front of the lens: start 1 mm before its first vertex
+    o[:, 2] = g.vertex_z_mm[0] - 1.0
+    o[:, :2] *= 0.6
+    ref = trace_rays(g, o, d, wavelength_nm=LAM, to_z_mm=par.image_plane_z_mm)
+    fast = trace_rays_fused(g, o, d, wavelength_nm=LAM, to_z_mm=par.image_plane_z_mm)
+    ok = ref.alive
+    assert ok.sum() > 500, ok.sum()  # measured 523 (Z 14-30) to 29167 (RF 50)
+    assert np.array_equal(fast.status, ref.status)
+    assert np.array_equal(fast.surface, ref.surface)
+    assert np.max(np.abs(fast.origin[ok] - ref.origin[ok])) < 1e-9
+    assert np.max(np.abs(fast.direction[ok] - ref.direction[ok])) < 1e-9
+
+
 def test_torch_gradient_through_aspheres_matches_finite_differences():
     _p, par, g = lens("asphere_phone")
     h = torch.tensor([0.3, 0.55], dtype=torch.float64, requires_grad=True)
