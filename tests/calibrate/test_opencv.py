@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import math
+
 import cv2
 import numpy as np
 import pytest
@@ -13,6 +16,7 @@ from camval.scene.views import render_views
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
 from camval.targets.poses import Pose, generate_poses
+from tests.calibrate import least_squares as lsq
 
 BOARD = load_target("checkerboard_9x6_20mm")
 SIZE = (1280, 960)
@@ -39,15 +43,31 @@ def synthetic(K, dist, *, n=15, noise=0.1, seed=0, fisheye=False, poses=None):
 
 K_TRUE = np.array([[2600.0, 0, 640.2], [0, 2600.0, 479.6], [0, 0, 1]])
 TRUE_INTRINSICS = {"fx": 2600.0, "fy": 2600.0, "cx": 640.2, "cy": 479.6}
+DIST5 = np.array([-0.12, 0.05, 0.0003, -0.0002, 0.01])
+PINHOLE5_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 FISHEYE_K = np.array([[500.0, 0, 639.5], [0, 500.0, 479.5], [0, 0, 1]])
 FISHEYE_DIST = np.array([0.05, -0.01, 0.002, -0.0005])
+FISHEYE_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
+NOISE_PX = 0.1
 
 # A std is held to the scatter of its estimate over seeds, not to one draw. With a right
-# std each z-score is N(0, 1) and the RMS of N of them is sqrt(chi2_N / N): for N = 20 it
-# falls below 0.6 with probability 0.4 % and above 1.6 with 0.015 %, while a std off by 2x
-# moves it to 0.5 or 2 (and the pooled RMS, over 4 parameters, varies less).
+# std each z-score is N(0, 1) and the RMS of N of them is sqrt(chi2_N / N), within about
+# 1 / sqrt(2 N) of 1. The rational8 and thinprism12 pins below use 20 seeds (per-seed
+# poses) and the window [0.6, 1.6], enough to show their stds several times off.
 N_SEEDS = 20
 Z_WINDOW = (0.6, 1.6)
+
+# The sharp test: one view set under N_SCATTER fresh noise draws, each fitted by least
+# squares (lsq.refit), and every intrinsic pooled once whitened (lsq.whitened_z_rms):
+# N = 900 independent values for pinhole5 (P = 9), 800 for the fisheye (P = 8), so the
+# RMS is 1 within 0.024 (0.025), and a covariance scaled by 1.46 moves it to 0.828, by
+# 1 / 1.46 to 1.208. The window's edges are 3.6-4.0 standard errors from 1 and 3.7-4.2
+# from either mutant (their own standard errors 0.020 and 0.030).
+N_SCATTER = 100
+POOLED_WINDOW = (0.91, 1.095)
+# each parameter alone, plain z-scores over the 100 fits (standard error 0.07): a
+# sanity bound 4 and 5.6 standard errors from 1 for a std that is badly off on its own
+PARAM_WINDOW = (0.7, 1.4)
 
 
 def z_rms(z):
@@ -69,10 +89,145 @@ def fisheye_poses():
     )
 
 
+def pinhole_poses():
+    """The view set ``synthetic`` draws for seed 0."""
+    return generate_poses(
+        BOARD, count=15, distance_mm=700, f_eq_mm=52, sensor_size_mm=(25.6, 19.2), seed=0
+    )
+
+
+def pose_vectors(poses):
+    return [cv2.Rodrigues(p.R)[0].ravel() for p in poses], [np.asarray(p.t_mm) for p in poses]
+
+
+def true_case(fisheye):
+    """(K, dist, intrinsic vector, poses) of the pinhole5 or the fisheye view set."""
+    K, dist, poses = (
+        (FISHEYE_K, FISHEYE_DIST, fisheye_poses()) if fisheye else (K_TRUE, DIST5, pinhole_poses())
+    )
+    truth = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dist])
+    return K, dist, truth, poses
+
+
+@functools.cache
+def scatter_case(fisheye):
+    """The view set's covariance at the truth (sigma 0.1 px) and its fits' errors.
+
+    Returns ``(cov (P, P), errors (N_SCATTER, P), sse (N_SCATTER,), m, n)``: noise
+    seeds 1-100 (seed 0 is the one every single-fit test calibrates).
+    """
+    K, dist, truth, poses = true_case(fisheye)
+    rv, tv = pose_vectors(poses)
+    clean = lsq.noisy_views(fisheye, BOARD.corners_mm, K, dist, rv, tv, 0.0, 0)
+    cov, _ = lsq.covariance(fisheye, BOARD.corners_mm, clean, truth, rv, tv, sigma=NOISE_PX)
+    errors, sse, m, n = lsq.scatter(
+        fisheye, BOARD.corners_mm, K, dist, rv, tv, range(1, N_SCATTER + 1), NOISE_PX
+    )
+    return cov, errors, sse, m, n
+
+
+def at_true_noise(std, names, rms_px, m, n):
+    """A fit's stds at the noise drawn (0.1 px) rather than at the fit's estimate of it.
+
+    The stds scale with ``σ̂ = sqrt(SSE / (m - n))`` of the one fit they come from,
+    itself off by ~1/sqrt(2 (m - n)) = 1.8 % (seed 0: 0.988 of the truth); held to
+    fits under other noise, that common factor would move every z-score alike.
+    """
+    sigma_hat = rms_px * math.sqrt(m / 2 / (m - n))  # rms_px² is SSE / (m / 2)
+    return np.array([std[k] for k in names]) * NOISE_PX / sigma_hat
+
+
+def std_against_scatter(std, fisheye):
+    """(whitened pooled z RMS, plain z RMS of each parameter) of stds at 0.1 px noise."""
+    cov, errors, _, _, _ = scatter_case(fisheye)
+    return lsq.whitened_z_rms(errors, std, cov), np.sqrt(np.mean((errors / std) ** 2, axis=0))
+
+
+def assert_std_describes_the_scatter(std, fisheye):
+    pooled, each = std_against_scatter(std, fisheye)
+    report = f"pooled {pooled:.4f}, each {np.round(each, 3)}"
+    assert POOLED_WINDOW[0] < pooled < POOLED_WINDOW[1], report
+    assert np.all((PARAM_WINDOW[0] < each) & (each < PARAM_WINDOW[1])), report
+    return pooled, each
+
+
+@functools.cache
+def pinhole5_fit():
+    dets = synthetic(K_TRUE, DIST5)
+    return dets, calibrate_opencv(dets, BOARD.corners_mm, SIZE)
+
+
+def test_pinhole5_std_describes_the_scatter_over_noise_seeds():
+    # OpenCV's std (calibrateCameraExtended) of one fit against the scatter of the
+    # least-squares fits under 100 other noise draws of the same views; measured:
+    # pooled 1.0067 (x1.46 covariance: 0.833, / 1.46: 1.216), each parameter 0.84-1.02
+    dets, r = pinhole5_fit()
+    _, _, m, n = scatter_case(False)[1:]
+    std = at_true_noise(r.std, PINHOLE5_NAMES, r.rms_px, m, n)
+    assert_std_describes_the_scatter(std, fisheye=False)
+    # the refit (from the truth) finds OpenCV's optimum on OpenCV's detections
+    _, _, truth, poses = true_case(False)
+    th, _, _ = lsq.refit(
+        False, BOARD.corners_mm, [d.corners_px for d in dets], truth, *pose_vectors(poses)
+    )
+    fitted = np.array([r.fx, r.fy, r.cx, r.cy, *r.dist])
+    assert np.abs((th - fitted) / std).max() < 1e-3  # measured 1.5e-5
+
+
+def test_pinhole5_std_is_sigma2_inverse_jtj_of_its_fit():
+    # deterministic: OpenCV's std is sqrt(diag(σ² (JᵀJ)⁻¹)) with σ² = SSE / (m - n), J
+    # from OpenCV's analytic derivatives at the fit (measured agreement 3.9e-7), each
+    # named parameter its own diagonal entry
+    dets, r = pinhole5_fit()
+    cov, sigma2 = lsq.covariance(
+        False,
+        BOARD.corners_mm,
+        [d.corners_px for d in dets],
+        np.array([r.fx, r.fy, r.cx, r.cy, *r.dist]),
+        r.rvecs,
+        r.tvecs,
+    )
+    assert list(r.std) == list(PINHOLE5_NAMES)
+    ref = np.sqrt(np.diag(cov))
+    assert np.array([r.std[k] for k in PINHOLE5_NAMES]) == pytest.approx(ref, rel=1e-5)
+    assert sigma2 == pytest.approx(r.rms_px**2 * 810 / (1620 - 99), rel=1e-9)
+
+
+def test_the_noise_estimate_counts_the_fitted_parameters():
+    # σ² = SSE / (m - n) against the noise drawn: over the 100 fits its mean is 1 within
+    # sqrt(2 / (m - n) / 100) = 0.0036 of 0.1² px² (measured 0.9918 pinhole5, 0.9919
+    # fisheye; seeds 101-500: 1.0013), while SSE / m would say 0.931 (n / m = 6.1 %)
+    for fisheye in (False, True):
+        _, _, sse, m, n = scatter_case(fisheye)
+        assert (m, n) == (1620, (8 if fisheye else 9) + 90)
+        ratio = float(np.mean(sse / (m - n))) / NOISE_PX**2
+        assert 0.98 < ratio < 1.02, (fisheye, ratio)
+        assert float(np.mean(sse / m)) / NOISE_PX**2 < 0.95
+
+
+@pytest.mark.slow
+def test_pinhole5_std_over_seeds_each_with_its_own_views():
+    # per-seed poses and OpenCV fits, each fit's std whitened by its own Jacobian's
+    # correlation: 150 x 9 = 1350 values, standard error 0.019; window 3.6 of them
+    # from 1 and 6 from either mutant (0.828, 1.208). Measured 1.0016 (seeds 100-249)
+    values = []
+    for s in range(100, 250):
+        dets = synthetic(K_TRUE, DIST5, seed=s)
+        r = calibrate_opencv(dets, BOARD.corners_mm, SIZE)
+        theta = np.array([r.fx, r.fy, r.cx, r.cy, *r.dist])
+        px = [d.corners_px for d in dets]
+        cov, _ = lsq.covariance(False, BOARD.corners_mm, px, theta, r.rvecs, r.tvecs)
+        std = np.array([r.std[k] for k in PINHOLE5_NAMES])
+        truth = np.concatenate([[2600.0, 2600.0, 640.2, 479.6], DIST5])
+        values.append(lsq.whitened_z_rms((theta - truth)[None], std, cov) ** 2)
+    pooled = math.sqrt(float(np.mean(values)))
+    assert 0.93 < pooled < 1.07, pooled
+
+
 @pytest.mark.parametrize(
     ("model", "dist"),
     [
-        ("pinhole5", np.array([-0.12, 0.05, 0.0003, -0.0002, 0.01])),
+        ("pinhole5", DIST5),
         ("rational8", np.array([-0.12, 0.05, 0.0003, -0.0002, 0.01, 0.02, 0.01, 0.005])),
         (
             "thinprism12",
@@ -81,12 +236,14 @@ def fisheye_poses():
     ],
 )
 def test_recovers_known_model_within_reported_std(model, dist):
-    # each seed draws its own poses and noise (projected points, not renders)
+    # each seed draws its own poses and noise (projected points, not renders); pinhole5's
+    # std is held to the scatter by the sharper tests above, one fit suffices here
+    seeds = range(1) if model == "pinhole5" else range(N_SEEDS)
     fits = [
         calibrate_opencv(
             synthetic(K_TRUE, dist, seed=s), BOARD.corners_mm, SIZE, camera_model=model
         )
-        for s in range(N_SEEDS)
+        for s in seeds
     ]
     r = fits[0]
     assert r.rms_px == pytest.approx(0.1 * np.sqrt(2), rel=0.15)
@@ -99,6 +256,8 @@ def test_recovers_known_model_within_reported_std(model, dist):
         err.append(proj.reshape(-1, 2) - d.corners_px)
     assert np.sqrt(np.mean(np.sum(np.concatenate(err) ** 2, axis=-1))) < 0.05
 
+    if model == "pinhole5":
+        return
     z = {
         name: np.array([(getattr(f, name) - true) / f.std[name] for f in fits])
         for name, true in TRUE_INTRINSICS.items()
@@ -106,11 +265,7 @@ def test_recovers_known_model_within_reported_std(model, dist):
     rms = {name: z_rms(v) for name, v in z.items()}
     scale = {name: z_scale(v) for name, v in z.items()}
     report = f"{model}: z RMS {rms}, median-based scale {scale}"
-    if model == "pinhole5":
-        # identifiable: the std describes the scatter (seeds 0-19: 1.27 1.23 1.19 0.85)
-        assert all(in_window(v) for v in rms.values()), report
-        assert in_window(z_rms(list(z.values()))), report
-    elif model == "rational8":
+    if model == "rational8":
         # k4-k6 are not identifiable from these views (fits put them at +-1e3). On most
         # seeds the std is right (median-based scale 1.15 1.28 1.08 1.20), but on some
         # it collapses: OpenCV's std is the SVD pseudo-inverse of the unscaled JtJ, whose

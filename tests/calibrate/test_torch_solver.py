@@ -11,18 +11,24 @@ import torch  # noqa: F401
 
 from camval.calibrate.opencv import CalibrationError, calibrate_opencv
 from camval.calibrate.torch_solver import calibrate_torch, zhang_initialisation
+from tests.calibrate import least_squares as lsq
 from tests.calibrate.test_opencv import (
     BOARD,
+    DIST5,
     FISHEYE_DIST,
     FISHEYE_K,
+    FISHEYE_NAMES,
     K_TRUE,
-    N_SEEDS,
+    PINHOLE5_NAMES,
     SIZE,
+    assert_std_describes_the_scatter,
+    at_true_noise,
     fisheye_poses,
-    in_window,
     opencv_fisheye_std,
+    pose_vectors,
+    scatter_case,
     synthetic,
-    z_rms,
+    true_case,
 )
 
 
@@ -34,10 +40,17 @@ def test_zhang_initialisation_is_exact_without_noise_and_distortion():
     assert all(t[2] > 0 for t in tvecs)
 
 
-def test_parity_with_opencv_pinhole5():
-    dets = synthetic(K_TRUE, np.array([-0.12, 0.05, 0.0003, -0.0002, 0.01]))
+@functools.cache
+def pinhole_case():
+    """The pinhole5 detections (seed 0) with OpenCV's and camval's fits (shared)."""
+    dets = synthetic(K_TRUE, DIST5)
     a = calibrate_opencv(dets, BOARD.corners_mm, SIZE)
     b = calibrate_torch(dets, BOARD.corners_mm, SIZE)
+    return dets, a, b
+
+
+def test_parity_with_opencv_pinhole5():
+    _, a, b = pinhole_case()
     assert b.solver == "torch"
     assert np.allclose(b.K, a.K, rtol=1e-9)
     assert np.allclose(b.dist, a.dist, atol=1e-6)
@@ -78,28 +91,32 @@ def test_parity_with_opencv_fisheye():
         assert b.std[name] == pytest.approx(v, rel=1e-5), name
 
 
-def test_fisheye_std_describes_the_scatter_over_seeds():
-    # camval's fisheye std against the scatter of the fit over noise seeds (OpenCV's fits,
-    # the same optimum to 1e-8, for speed). The poses are fixed, so the std changes between
-    # seeds only by the estimated sigma (~2 %): one fit's std serves every seed. Seeds
-    # 0-19 give z RMS fx 0.93, fy 0.93, cx 1.19, cy 0.88, pooled 0.99 (the window and
-    # its chi-distribution reason: test_opencv.Z_WINDOW).
-    _, _, b = fisheye_case()
-    poses = fisheye_poses()
-    true = {"fx": 500.0, "fy": 500.0, "cx": 639.5, "cy": 479.5}
-    fits = [
-        calibrate_opencv(
-            synthetic(FISHEYE_K, FISHEYE_DIST, fisheye=True, poses=poses, seed=s),
-            BOARD.corners_mm,
-            SIZE,
-            camera_model="fisheye",
-        )
-        for s in range(N_SEEDS)
-    ]
-    z = {n: np.array([(getattr(f, n) - v) / b.std[n] for f in fits]) for n, v in true.items()}
-    rms = {n: z_rms(v) for n, v in z.items()}
-    assert all(in_window(v) for v in rms.values()), rms
-    assert in_window(z_rms(list(z.values()))), rms
+def test_pinhole5_std_describes_the_scatter_over_noise_seeds():
+    # camval's std (σ² (JᵀJ)⁻¹ by autograd through kornia, column-scaled pinv) of one
+    # fit against the least-squares fits of the same views under 100 other noise draws
+    # (test_opencv.POOLED_WINDOW); measured: pooled 1.0067 (x1.46 covariance: 0.833,
+    # / 1.46: 1.216), each parameter 0.84-1.02
+    _, _, b = pinhole_case()
+    _, _, m, n = scatter_case(False)[1:]
+    assert_std_describes_the_scatter(at_true_noise(b.std, PINHOLE5_NAMES, b.rms_px, m, n), False)
+
+
+def test_fisheye_std_describes_the_scatter_over_noise_seeds():
+    # camval's fisheye std against the scatter of the fit over 100 noise seeds on the
+    # same poses (least-squares refits, OpenCV's Jacobian; the optimum OpenCV's and
+    # camval's solvers reach, checked below). Measured: pooled 1.0036 (x1.46
+    # covariance: 0.831, / 1.46: 1.213), each parameter 0.87-1.05
+    dets, a, b = fisheye_case()
+    _, _, m, n = scatter_case(True)[1:]
+    std = at_true_noise(b.std, FISHEYE_NAMES, b.rms_px, m, n)
+    assert_std_describes_the_scatter(std, True)
+    _, _, truth, poses = true_case(True)
+    th, _, _ = lsq.refit(
+        True, BOARD.corners_mm, [d.corners_px for d in dets], truth, *pose_vectors(poses)
+    )
+    for fit in (a, b):
+        fitted = np.array([fit.fx, fit.fy, fit.cx, fit.cy, *fit.dist])
+        assert np.abs((th - fitted) / std).max() < 1e-3  # measured 2.5e-7
 
 
 def test_torch_solver_degenerate_sets():

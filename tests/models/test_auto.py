@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -119,6 +121,54 @@ def test_piloted_noise_matches_the_scatter_of_whole_renders():
     assert bias <= 1.5 * noise and beyond_noise <= 0.5 * sigma_pilot
     # more samples, less noise
     assert pilot.measure(geometric, 64)[2] < 0.7 * noise
+
+
+class _GaussianPilot(CornerPilot):
+    """A pilot whose renders are replaced by Gaussian corner scatter of known σ.
+
+    The refined corners of each render are the placed ones plus N(0, σ²) in x and y:
+    ``SIGMA_PX`` at the first pilot corner (the one every maximum then picks) and a
+    thousandth of it elsewhere; the reference's scatter falls as ``spp^-1/2``.
+    """
+
+    SIGMA_PX = 0.2
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.sigma = np.full(len(self.chosen), 1e-3 * self.SIGMA_PX)
+        self.sigma[0] = self.SIGMA_PX
+        self.rng = np.random.default_rng(7)
+
+    def _detect(self, model, spp, repeats, stream=0):
+        s = self.sigma * math.sqrt(16 / spp)
+        noise = self.rng.normal(0.0, 1.0, (len(self.chosen), repeats, 2)) * s[:, None, None]
+        return self.corners_px[:, None, :] + noise
+
+
+def test_pilot_noise_is_an_unbiased_scatter_of_its_repeats():
+    # render-free: the pilot's arithmetic against corner scatter of known σ. Its noise
+    # is the largest per-corner RMS scatter sqrt(Σ (x - x̄)² / (R - 1)) over R = 6
+    # repeats, times sqrt(ln N); at the σ corner its square over 2 σ² is chi² with
+    # 2 (R - 1) = 10 degrees of freedom over 10, so 2000 measurements average to 1
+    # within sqrt(1 / 10 / 2000) = 0.007 (measured 0.9980), while dividing by R would
+    # give 5/6 = 0.833. The detected bias (the mean's distance from the reference) at
+    # that corner has mean square 2 σ² (1 / R + spp / ref_spp), within 0.022 (an
+    # exponential's mean over 2000): measured 0.9973
+    p, par, poses, _ = scene("dgauss.50mm", count=2)
+    pinhole = make_model("pinhole", p, focus_mm=par.focus_mm, f_number=8.0)
+    pilot = _GaussianPilot(par, BOARD, poses, SENSOR, pinhole, mapped=pinhole, seed=2)
+    assert (pilot.repeats, pilot.total_corners) == (6, 108)
+    spp, ref_spp = 16, CornerPilot.REFERENCE_SPP
+    runs = []
+    for _ in range(2000):
+        pilot._references.clear()  # a fresh reference render each time
+        runs.append(pilot.measure(pinhole, spp))
+    bias, _, noise = np.array(runs).T
+    sigma2 = 2 * pilot.SIGMA_PX**2
+    noise_ratio = float(np.mean((noise / math.sqrt(math.log(108))) ** 2) / sigma2)
+    assert 0.97 < noise_ratio < 1.03, noise_ratio
+    bias_ratio = float(np.mean(bias**2) / (sigma2 * (1 / 6 + spp / ref_spp)))
+    assert 0.92 < bias_ratio < 1.08, bias_ratio
 
 
 def test_looser_tolerance_never_picks_a_dearer_rung():

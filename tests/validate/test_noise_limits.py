@@ -91,7 +91,48 @@ def _z(seed: int, truth: LensTruth) -> tuple[float, float]:
     return (r_model - r_true)[-1] / s_map[-1], math.hypot(*diff[0]) / s_proj[0]
 
 
+def _model(theta: np.ndarray) -> CameraIntrinsics:
+    K = np.array([[theta[0], 0.0, theta[2]], [0.0, theta[1], theta[3]], [0.0, 0.0, 1.0]])
+    return CameraIntrinsics("pinhole5", K, np.asarray(theta[4:]), SIZE)
+
+
+def test_spread_is_the_covariance_carried_through_the_comparisons():
+    # independent of comparison_spread's route (a numerical Jacobian, a covariance root,
+    # the rotation projected out linearly): move the intrinsics one sigma either way
+    # along each eigenvector of the covariance, run the comparisons themselves (the
+    # projection difference refitting its rotation each time) and add the half
+    # differences in quadrature. Measured agreement: mapping 6e-7 relative, projection
+    # 9e-5 (median), 6e-4 px at worst (of a 2.5 px maximum), where the spread is small
+    # (a covariance x1.46 gives 1.21, var_x + var_y averaged instead of summed 0.71)
+    cam, cov, _ = _calibrated(0)
+    truth = _truth()
+    r_max = _Sensor.half_diagonal_mm / PITCH_MM
+    _, _, rvec = projection_difference(cam, truth)
+    s_map, s_proj = comparison_spread(cam, truth, r_max, cov, rvec)
+    theta = np.array([cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2], *cam.dist])
+    vals, vecs = np.linalg.eigh(cov)
+    var_map, var_proj = 0.0, 0.0
+    for lam, v in zip(vals, vecs.T, strict=True):
+        step = math.sqrt(max(lam, 0.0)) * v
+        up, down = _model(theta + step), _model(theta - step)
+        d_map = distortion_mapping_difference(up, truth, r_max)[2]
+        d_map = d_map - distortion_mapping_difference(down, truth, r_max)[2]
+        d_proj = projection_difference(up, truth)[1] - projection_difference(down, truth)[1]
+        var_map = var_map + (d_map / 2) ** 2
+        var_proj = var_proj + np.sum((d_proj / 2) ** 2, axis=1)
+    assert s_map == pytest.approx(np.sqrt(var_map), rel=2e-3)
+    ref = np.sqrt(var_proj)
+    assert s_proj == pytest.approx(ref, rel=2e-3, abs=2e-3 * ref.max())
+    # the spreads are those of a focal length fixed to ~0.2 %: about 1-2 px at the corner
+    assert 0.5 < s_map[-1] < 5 and 0.5 < s_proj.max() < 5
+
+
 def test_predicted_spread_matches_the_scatter_over_noise_seeds():
+    # end to end, calibrations and their covariances over 20 seeds: a coarse check
+    # (the RMS of 20 z values is 1 within 0.16, so a covariance x1.46 moves it by only
+    # 1.2 standard errors). The sharp checks are its two halves: the covariance against
+    # the scatter of 100 fits (tests/calibrate/test_covariance.py) and its propagation
+    # through the comparisons (above)
     truth = _truth()
     z = np.array([_z(s, truth) for s in range(N_SEEDS)])
     z_map = float(np.sqrt(np.mean(z[:, 0] ** 2)))
