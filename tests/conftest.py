@@ -15,6 +15,15 @@ REAL_CAPTURES = DATA / "real-captures"
 PBRT_NAMES = ["dgauss.50mm", "telephoto.250mm", "wide.22mm", "fisheye.10mm"]
 
 
+def pytest_configure(config):
+    """Compile numba's kernels once, in parallel, before any test worker needs them."""
+    if hasattr(config, "workerinput") or config.option.collectonly:
+        return  # an xdist worker: the controller has done it
+    from tests.warm_kernels import warm
+
+    warm()
+
+
 def make_lens(rows, stop_first=True, stop_semi=2.0, stop_gap=1.0, name="test"):
     """Build a Prescription from (radius, thickness, n_d, semi) rows, stop in front."""
     surfaces = []

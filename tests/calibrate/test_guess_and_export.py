@@ -79,8 +79,11 @@ def test_the_torch_solver_starts_from_the_guess_and_agrees_with_opencv():
 @pytest.fixture(scope="module")
 def board_images(tmp_path_factory):
     out = tmp_path_factory.mktemp("set")
+    # calibrate's input and output are under test, not the lens: the thick model renders
+    # the same boards' geometry in a fraction of the geometric trace's time
     args = ["render", "dgauss.50mm", "--target", "checkerboard_9x6_20mm", "--poses", "8"]
     args += ["--f-number", "5.6", "--spp", "8", "--size", "640x480", "--pixel-um", "40"]
+    args += ["--model", "thick"]
     assert main([*args, "-o", str(out), "--quiet", "--seed", "3"]) == 0
     return sorted(str(p) for p in out.glob("view_*.png"))
 
@@ -89,6 +92,7 @@ def _calibrate(images, out, *extra):
     return main(["calibrate", *images, "--target", "checkerboard_9x6_20mm", *extra, "-o", str(out)])
 
 
+@pytest.mark.slow
 def test_cli_exports_and_reads_back_its_calibration(board_images, tmp_path, capsys):
     cal = tmp_path / "cal"
     assert _calibrate(board_images, cal, "--export", "opencv,colmap,mrcal", "--pixel-um", "40") == 0

@@ -160,7 +160,7 @@ def synthetic_views(K, dist, *, fisheye, seed=1, noise=0.05):
     ]
 
 
-@pytest.mark.parametrize("solver", ["opencv", "torch"])
+@pytest.mark.parametrize("solver", ["opencv", pytest.param("torch", marks=pytest.mark.slow)])
 def test_a_degenerate_fisheye_view_is_named_and_dropped(solver):
     K = np.array([[500.0, 0, 639.5], [0, 500.0, 479.5], [0, 0, 1]])
     board, dets = synthetic_views(K, np.array([0.05, -0.01, 0.002, -0.0005]), fisheye=True)
@@ -203,6 +203,7 @@ def test_cli_calibrate_names_what_it_dropped(tmp_path, capsys, checker_toml):
     assert "img0.png: corner(s) 64" in out
 
 
+@pytest.mark.slow
 def test_cross_validation_measures_the_model_not_the_fit(tmp_path):
     from camval.calibrate.crossval import cross_validate
 

@@ -60,6 +60,7 @@ def test_parity_with_opencv_pinhole5():
     assert [v.rms_px for v in b.views] == pytest.approx([v.rms_px for v in a.views], rel=1e-6)
 
 
+@pytest.mark.slow
 def test_rational8_reaches_opencv_fit_or_better():
     # the rational coefficients are not identifiable from these views: compare fits, not coefficients
     dets = synthetic(K_TRUE, np.array([-0.12, 0.05, 0.0003, -0.0002, 0.01, 0.02, 0.01, 0.005]))

@@ -54,7 +54,10 @@ def corners(p, par, poses, model, spp, seed=1):
 
 @pytest.mark.parametrize(
     ("name", "tolerance_px", "expected"),
-    [("wide.22mm", 1.5, "mapped"), ("telephoto.250mm", 1.0, "pinhole_dof")],
+    [
+        pytest.param("wide.22mm", 1.5, "mapped", marks=pytest.mark.slow),
+        ("telephoto.250mm", 1.0, "pinhole_dof"),
+    ],
 )
 def test_the_choice_meets_its_tolerance_against_the_traced_reference(name, tolerance_px, expected):
     p, par, poses, pts = scene(name, count=2)
@@ -77,6 +80,7 @@ def test_the_choice_meets_its_tolerance_against_the_traced_reference(name, toler
         assert pinhole.max() > tolerance_px
 
 
+@pytest.mark.slow
 def test_auto_raises_the_samples_where_the_sampling_noise_needs_them():
     # the double-Gauss at 1 px: only the traces are close enough, and at 4 samples
     # their corners scatter by more than the tolerance
@@ -100,6 +104,7 @@ def test_auto_raises_the_samples_where_the_sampling_noise_needs_them():
     assert chosen.max() <= 1.0
 
 
+@pytest.mark.slow
 def test_piloted_noise_matches_the_scatter_of_whole_renders():
     # the pilot's σ (largest per-corner RMS scatter over its windows) against the
     # scatter of the detected corners of whole renders with different seeds
@@ -171,6 +176,7 @@ def test_pilot_noise_is_an_unbiased_scatter_of_its_repeats():
     assert 0.92 < bias_ratio < 1.08, bias_ratio
 
 
+@pytest.mark.slow
 def test_looser_tolerance_never_picks_a_dearer_rung():
     p, par, _, pts = scene("dgauss.50mm", count=3)
     order = ["pinhole", "pinhole_dof", "thin", "thick", "mapped", "geometric", "spectral"]
@@ -186,6 +192,12 @@ def test_auto_needs_a_tolerance(tmp_path, capsys):
     args = tiny_render_args(tmp_path / "r")
     assert main([*args, "--model", "auto"]) == 2
     assert "--tolerance-px" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+@pytest.mark.slow
+def test_auto_refuses_a_tolerance_no_rung_meets_and_chooses_where_one_does(tmp_path, capsys):
+    args = tiny_render_args(tmp_path / "r")
     # squares of 4 px: no render's corners can be trusted to 5 px
     assert main([*args, "--model", "auto", "--tolerance-px", "5"]) == 2
     assert "no rung meets 5 px" in capsys.readouterr().err

@@ -350,6 +350,16 @@ def test_cli_unwritable_path_exits_2(tmp_path, capsys):
     assert rc == 2 and len(err.strip().splitlines()) == 1 and "does not exist" in err
 
 
+def test_cli_writes_a_format_that_reads_back(tmp_path, capsys):
+    # one CLI fit and write (the slow lane writes every format through the CLI)
+    path = tmp_path / NAME["mrcal"]
+    rc, out, err = _cli(["--format", "mrcal", "-o", str(path)], capsys)
+    assert rc == 0 and out.startswith(f"Wrote {path}") and "pinhole_k1" in out, err
+    back = read_camera(path, "mrcal")
+    assert back.camera.image_size == SIZE
+
+
+@pytest.mark.slow
 def test_cli_writes_each_format(tmp_path, capsys):
     for fmt in ("opencv", "colmap", "mrcal", "kalibr"):
         path = tmp_path / NAME[fmt]

@@ -42,7 +42,7 @@ def test_mapped_rays_come_from_the_real_chief_ray_of_their_image_height(focus_mm
     assert np.all(rays.direction[:, 0] < 0)
 
 
-@pytest.mark.parametrize("name", ["dgauss.50mm", "wide.22mm"])
+@pytest.mark.parametrize("name", ["dgauss.50mm", pytest.param("wide.22mm", marks=pytest.mark.slow)])
 def test_mapped_flat_field_follows_the_brute_force_irradiance(name):
     p = load_lens(name)
     par = paraxial_analysis(p, f_number=4.0)

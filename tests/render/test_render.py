@@ -511,7 +511,12 @@ def test_fresnel_per_ray():
 
 @pytest.mark.parametrize(
     "target_name",
-    ["checkerboard_9x6_20mm", "charuco_6x8_20mm", "circles_4x11_asym", "flat_field_black_patch"],
+    [
+        "checkerboard_9x6_20mm",
+        pytest.param("charuco_6x8_20mm", marks=pytest.mark.slow),
+        pytest.param("circles_4x11_asym", marks=pytest.mark.slow),
+        pytest.param("flat_field_black_patch", marks=pytest.mark.slow),
+    ],
 )
 def test_torch_device_render_matches_numpy(target_name):
     p = load_lens("dgauss.50mm")
@@ -564,7 +569,7 @@ def test_wide_lens_boards_are_placed_by_field_out_to_the_image_circle():
 @pytest.mark.parametrize(
     ("rung", "fused"),
     [
-        (r, f)
+        pytest.param(r, f, marks=[pytest.mark.slow] if r in ("mapped", "spectral") else [])
         for r in ("pinhole", "pinhole_dof", "mapped", "geometric", "spectral")
         for f in (True, False)
     ],

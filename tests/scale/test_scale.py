@@ -86,6 +86,7 @@ def catalog(tmp_path_factory):
     return lenses, tasks, run
 
 
+@pytest.mark.slow
 def test_serial_report_and_a_bad_lens_fails_alone(catalog):
     jsonschema = pytest.importorskip("jsonschema")
     *_, run = catalog
@@ -112,6 +113,7 @@ def test_serial_report_and_a_bad_lens_fails_alone(catalog):
     assert all(f"id='entry-{k}'" in page for k in range(1, 5))
 
 
+@pytest.mark.slow
 def test_local_cluster_equals_serial(catalog, tmp_path, capsys):
     lenses, _, serial = catalog
     out = tmp_path / "cluster"
@@ -126,6 +128,7 @@ def test_local_cluster_equals_serial(catalog, tmp_path, capsys):
     assert {e["run"]["pid"] for e in doc["lenses"]}.isdisjoint({os.getpid()})
 
 
+@pytest.mark.slow
 def test_a_killed_worker_loses_nothing(catalog, tmp_path):
     """A worker killed while it runs a task: the task runs again elsewhere, nothing is lost.
 
@@ -213,6 +216,7 @@ def test_one_bad_lens_alone_is_an_error_as_before(tmp_path, capsys):
     assert not out.exists()  # no report, as when validate raised
 
 
+@pytest.mark.slow
 def test_resume_keeps_finished_entries(catalog, tmp_path):
     _, tasks, serial = catalog
     out = tmp_path / "resume"
@@ -505,12 +509,8 @@ def test_input_hash_covers_every_option(tmp_path):
         assert again.input_hash == base.input_hash
 
 
-def test_input_hash_follows_every_input_file_the_label_and_the_version(tmp_path, monkeypatch):
-    """The bytes of the lens, target, tolerances and claimed files, the label, the version."""
-    from dataclasses import replace
-
-    import camval
-
+def _input_files(tmp_path):
+    """A lens, a target, a tolerances and a claimed-model file to edit, in ``tmp_path``."""
     root = Path(__file__).resolve().parents[2]
     lens = tmp_path / "l.toml"
     shutil.copy(root / "lenses" / "singlet.bk7.toml", lens)
@@ -518,7 +518,17 @@ def test_input_hash_follows_every_input_file_the_label_and_the_version(tmp_path,
     shutil.copy(root / "synthetic_targets" / "checkerboard_9x6_20mm.toml", target)
     tolerances = tmp_path / "tol.toml"
     tolerances.write_text("[tolerances]\n")
-    claimed = Path(_claimed_yaml(tmp_path / "claimed.yaml"))
+    return lens, target, tolerances, Path(_claimed_yaml(tmp_path / "claimed.yaml"))
+
+
+def test_input_hash_follows_every_input_file_the_label_and_the_version(tmp_path, monkeypatch):
+    """The bytes of the lens, target, tolerances and claimed files, the label, the version."""
+    from dataclasses import replace
+
+    import camval
+
+    root = Path(__file__).resolve().parents[2]
+    lens, target, tolerances, claimed = _input_files(tmp_path)
     (validate_task,) = expand_tasks(
         [str(lens)], options=TINY | {"target": str(target), "tolerances": str(tolerances)}
     )
@@ -572,14 +582,7 @@ def test_input_hash_follows_every_input_file_the_label_and_the_version(tmp_path,
 
 def test_resume_runs_again_exactly_the_entry_whose_file_changed(tmp_path, monkeypatch):
     """End to end through run_catalog: edit one input file, resume, that entry alone reruns."""
-    root = Path(__file__).resolve().parents[2]
-    lens = tmp_path / "l.toml"
-    shutil.copy(root / "lenses" / "singlet.bk7.toml", lens)
-    target = tmp_path / "board.toml"
-    shutil.copy(root / "synthetic_targets" / "checkerboard_9x6_20mm.toml", target)
-    tolerances = tmp_path / "tol.toml"
-    tolerances.write_text("[tolerances]\n")
-    claimed = Path(_claimed_yaml(tmp_path / "claimed.yaml"))
+    lens, target, tolerances, claimed = _input_files(tmp_path)
     tasks = [
         *expand_tasks([str(lens)], options=TINY),
         *expand_tasks(["achromat.100mm"], options=TINY | {"target": str(target)}),
@@ -606,3 +609,42 @@ def test_resume_runs_again_exactly_the_entry_whose_file_changed(tmp_path, monkey
         assert calls == [label], path.name
         assert len(run.kept) == 3 and [e["label"] for e in run.entries] == [t.label for t in tasks]
         calls.clear()
+
+
+def test_a_cluster_run_gathers_the_same_report_as_serial(tmp_path, monkeypatch):
+    """The scheduler path end to end, fast: an in-process two-worker cluster, cheap entries.
+
+    The run on real workers (separate processes, real validations) is the slow lane's
+    ``test_local_cluster_equals_serial``; this one holds the submitting, gathering,
+    ordering and report writing of the cluster path to the serial run's.
+    """
+    import distributed
+
+    tasks = expand_tasks(["achromat.100mm", "singlet.bk7"], f_numbers=[2.8, 4, 8], options=TINY)
+    log = tmp_path / "ran.txt"  # the stand-in is serialised to the workers: it logs to a file
+
+    def stand_in(task, h):
+        import threading
+
+        with open(log, "a") as f:
+            f.write(f"{task.label}|{threading.current_thread().name}\n")
+        return _fake_entry(task, h, [])
+
+    monkeypatch.setattr(runner_mod, "run_task", stand_in)
+    serial = run_catalog(tasks, tmp_path / "serial", progress=False)
+    log.unlink()
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as cluster:
+        run = run_catalog(
+            tasks, tmp_path / "cluster", scheduler=cluster.scheduler_address, progress=False
+        )
+    ran = [line.split("|") for line in log.read_text().splitlines()]
+    assert sorted(label for label, _ in ran) == sorted(t.label for t in tasks)  # each once
+    assert all(thread != threading.main_thread().name for _, thread in ran)  # on the workers
+    assert [e["label"] for e in run.entries] == [t.label for t in tasks]  # in task order
+    assert [e["input_hash"] for e in run.entries] == [t.input_hash for t in tasks]
+    assert run.entries == serial.entries
+    assert run.exit_code == serial.exit_code == 0
+    written = json.loads((tmp_path / "cluster" / "report.json").read_text())
+    assert [e["label"] for e in written["lenses"]] == [t.label for t in tasks]

@@ -56,6 +56,7 @@ def test_auto_without_a_family_in_tolerance_takes_the_closest_and_says_so():
     assert "comes closest" in why
 
 
+@pytest.mark.slow
 def test_the_fit_is_in_the_settings_and_on_the_report_page(tmp_path):
     from camval.validate.run import validate
 

@@ -127,6 +127,7 @@ def test_spread_is_the_covariance_carried_through_the_comparisons():
     assert 0.5 < s_map[-1] < 5 and 0.5 < s_proj.max() < 5
 
 
+@pytest.mark.slow
 def test_predicted_spread_matches_the_scatter_over_noise_seeds():
     # end to end, calibrations and their covariances over 20 seeds: a coarse check
     # (the RMS of 20 z values is 1 within 0.16, so a covariance x1.46 moves it by only

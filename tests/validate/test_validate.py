@@ -49,6 +49,7 @@ def dgauss_default():
     return validate("dgauss.50mm")
 
 
+@pytest.mark.slow
 def test_double_gauss_passes_with_defaults(dgauss_default):
     r = dgauss_default
     # the measured quality, from the report's dict, before the verdict: passing the
@@ -78,6 +79,7 @@ def test_double_gauss_passes_with_defaults(dgauss_default):
         assert by[name].tolerance == DEFAULT_TOLERANCES[f"{name}_px"][0]
 
 
+@pytest.mark.slow
 def test_telephoto_passes_with_its_noise_limits_marked():
     """The telephoto's boards fix its focal length to ~0.2 %: its mapping limits say so."""
     r = validate("telephoto.250mm")
@@ -95,6 +97,7 @@ def test_telephoto_passes_with_its_noise_limits_marked():
     assert by["distortion_mapping_rms"].value > 0.3 * by["distortion_mapping_rms"].noise_sigma
 
 
+@pytest.mark.slow
 def test_report_files(dgauss_default, tmp_path):
     import jsonschema
 
@@ -123,6 +126,30 @@ def test_report_files(dgauss_default, tmp_path):
     assert (out / "index.html").read_text().count("data:image/png;base64,") >= 5
 
 
+def test_report_files_of_a_small_run(tmp_path):
+    """The report files of a small validation (the default one is the slow lane's)."""
+    import jsonschema
+
+    r = validate("dgauss.50mm", size=(320, 240), pixel_um=80.0, poses=6, spp=4, f_number=5.6)
+    out = write_report(
+        build_report([r], command=["camval", "validate", "dgauss.50mm"]), tmp_path / "rep"
+    )
+    report = json.loads((out / "report.json").read_text())
+    jsonschema.validate(report, json.loads(SCHEMA.read_text()))
+    failed = [c for c in report["comparisons"] if not c["passed"]]
+    assert report["passed"] is (not failed)
+    suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
+    assert suite.get("name") == "dgauss.50mm"
+    assert len(suite.findall("testcase")) == len(report["comparisons"])
+    assert suite.get("failures") == str(len(failed))
+    html = (out / "index.html").read_text()
+    assert html.count("data:image/png;base64,") >= 5  # lens drawing + four plots
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    (out / "index.html").unlink()
+    assert main(["report", str(out / "report.json")]) == 0
+    assert (out / "index.html").read_text().count("data:image/png;base64,") >= 5
+
+
 def claimed_yaml(path, K, dist, size, pitch_mm):
     fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
     fs.write("image_width", size[0])
@@ -134,6 +161,7 @@ def claimed_yaml(path, K, dist, size, pitch_mm):
     return path
 
 
+@pytest.mark.slow
 def test_check_model_names_the_failing_comparison(dgauss_default, tmp_path):
     # a claimed model as a simulator would hold it: the calibrated focal lengths and
     # distortion, with the principal point on the axis
@@ -279,6 +307,7 @@ def test_check_model_tolerances_hold_at_their_edges(tmp_path):
         assert r.passed == (q < 1)
 
 
+@pytest.mark.slow
 def test_fisheye_with_a_pinhole_model_fails():
     r = validate(
         "fisheye.10mm", size=(640, 480), pixel_um=40.0, camera_model="pinhole5", poses=10, spp=8
@@ -288,6 +317,7 @@ def test_fisheye_with_a_pinhole_model_fails():
     assert {"distortion_mapping_max", "projection_difference_max"} <= failed
 
 
+@pytest.mark.slow
 def test_fisheye_passes_with_auto():
     """The shipped fisheye with the defaults: auto picks the angle-based model and the large board."""
     r = validate("fisheye.10mm")
@@ -302,6 +332,7 @@ def test_fisheye_passes_with_auto():
     assert max(r.data["distortion"]["field_deg"]) > 70.0
 
 
+@pytest.mark.slow
 def test_validate_with_the_auto_model_records_its_choice(tmp_path, capsys):
     r = validate(
         "wide.22mm",
