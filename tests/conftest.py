@@ -16,9 +16,16 @@ PBRT_NAMES = ["dgauss.50mm", "telephoto.250mm", "wide.22mm", "fisheye.10mm"]
 
 
 def pytest_configure(config):
-    """Compile numba's kernels once, in parallel, before any test worker needs them."""
+    """Compile numba's kernels once, in parallel, before the test workers need them.
+
+    Only where the tests run in several workers (``-n``), each of which would compile
+    them; a run in one process (``-n 0``, as the mutation checks use) compiles only the
+    kernels its tests call, when they call them.
+    """
     if hasattr(config, "workerinput") or config.option.collectonly:
         return  # an xdist worker: the controller has done it
+    if not getattr(config.option, "numprocesses", 0):
+        return
     from tests.warm_kernels import warm
 
     warm()

@@ -109,6 +109,7 @@ def test_real_sets_calibrate_at_least_as_well_as_plain_opencv(kind, checker_targ
         ]
 
 
+@pytest.mark.slow
 def test_images_of_a_known_camera_made_outside_camval():
     # OpenCV's own pinhole + Brown model renders the boards (tests/outside_camera.py)
     d = brown_set(8, seed=2)

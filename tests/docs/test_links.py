@@ -38,7 +38,10 @@ def test_readme_keeps_the_two_commands():
         "    pip install torch==2.13.0 && pip install -e '.[torch,fast,dev,catalogs,lensfun]' && python -m pytest\n"
         in section
     )
-    assert "CI (`.ci/run`) does the second" in section
+    # both lanes and the planted-bug check, and that CI runs them
+    assert "`python -m pytest -m slow`" in section
+    assert "`python tools/mutation_check.py`" in section
+    assert "CI (`.ci/run`) runs" in section
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))

@@ -56,7 +56,7 @@ def corners(p, par, poses, model, spp, seed=1):
     ("name", "tolerance_px", "expected"),
     [
         pytest.param("wide.22mm", 1.5, "mapped", marks=pytest.mark.slow),
-        ("telephoto.250mm", 1.0, "pinhole_dof"),
+        pytest.param("telephoto.250mm", 1.0, "pinhole_dof", marks=pytest.mark.slow),
     ],
 )
 def test_the_choice_meets_its_tolerance_against_the_traced_reference(name, tolerance_px, expected):
