@@ -342,19 +342,9 @@ def test_cli_flags(capsys):
 
 
 def test_check_model_over_many_claimed_models(tmp_path, capsys):
-    cv2 = pytest.importorskip("cv2")
-    import numpy as np
-
-    paths = []
-    for k, fx in enumerate((2600.0, 2540.0)):
-        path = tmp_path / f"claimed{k}.yaml"
-        fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
-        fs.write("image_width", 1280)
-        fs.write("image_height", 960)
-        fs.write("camera_matrix", np.array([[fx, 0, 639.5], [0, fx, 479.5], [0, 0, 1]]))
-        fs.write("distortion_coefficients", np.zeros(5))
-        fs.release()
-        paths.append(str(path))
+    paths = [
+        _claimed_yaml(tmp_path / f"claimed{k}.yaml", fx) for k, fx in enumerate((2600.0, 2540.0))
+    ]
     out = tmp_path / "cm"
     args = ["check-model", "--claimed", paths[0], "dgauss.50mm", "--claimed", paths[1]]
     args += ["--pixel-um", "20"]
