@@ -5,8 +5,8 @@ the geometric render kernel 18 s, the per-sample render kernel 40 s, on this 2-c
 box), and every test worker that meets a kernel first compiles it again by itself.
 Compiled here once, the tracer and the geometric render kernel in one process and the
 per-sample render kernel in another at the same time, the workers load them from the
-cache. Kernels whose cache is fresh (newer than every
-file they compile in, as :mod:`camval.jitcache` judges it) are not touched.
+cache. Kernels whose cache is fresh (newer than every file they compile in, as
+:mod:`camval.jitcache` judges it) are not touched.
 
 Run as a script, ``python tests/warm_kernels.py trace|render`` compiles one family.
 """
@@ -81,7 +81,7 @@ def warm(timeout_s: float = 900.0) -> list[str]:
     except ImportError:
         return []
     if os.environ.get("NUMBA_DISABLE_JIT") == "1" or os.environ.get("NUMBA_CACHE_DIR"):
-        return []  # nothing to share through the cache beside the modules
+        return []  # no cache, or one elsewhere: is_fresh reads the one beside the modules
     stale = [f for f in FAMILIES if not is_fresh(f)]
     procs = [
         subprocess.Popen(
