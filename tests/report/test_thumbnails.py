@@ -98,3 +98,28 @@ def test_markers_sit_on_the_board_corners_opencv_finds_in_the_thumbnail():
     assert np.abs(err).max() < 0.6 and np.abs(err.mean(axis=0)).max() < 0.12
     # the thumbnail without markers has no red pixel to mistake for one
     assert len(marker_centres(plain)) == 0
+
+
+def test_the_thumbnail_is_the_area_mean_of_the_display_values():
+    # 1440 px wide to 480: each thumbnail pixel is the mean of a 3 x 3 block of the
+    # display values (OpenCV's INTER_AREA), to the rounding of an 8-bit result
+    rng = np.random.default_rng(3)
+    img = rng.uniform(0.0, 1.0, (960, 1440))
+    img.flat[rng.choice(img.size, img.size // 100, replace=False)] = 1.0  # 99.5th percentile 1
+    display = np.round(255 * img ** (1 / 2.2))
+    blocks = display.reshape(320, 3, 480, 3).mean(axis=(1, 3))
+    grey = decode(thumbnail(img, "t"))[..., 0].astype(float)
+    assert grey.shape == blocks.shape
+    assert np.abs(grey - blocks).max() <= 0.5  # measured 0.44
+
+
+def test_fine_stripes_are_averaged_over_the_area_not_picked():
+    # one-pixel stripes, 1600 px to 480 (10/3 pixels a thumbnail pixel): each thumbnail
+    # pixel covers 4/3 to 2 bright pixels, so it lies between 0.4 and 0.6 of white;
+    # a point sampler would show the stripes at full contrast (0 and 255)
+    stripes = np.zeros((1200, 1600))
+    stripes[:, ::2] = 1.0
+    grey = decode(thumbnail(stripes, "t"))[..., 0].astype(float)
+    assert grey.shape == (360, 480)
+    assert grey.min() >= np.floor(0.4 * 255) and grey.max() <= np.ceil(0.6 * 255)
+    assert abs(grey.mean() - 127.5) < 0.5
