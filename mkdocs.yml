@@ -14,6 +14,7 @@ theme:
 nav:
   - Home: index.md
   - Conventions: conventions.md
+  - Architecture: architecture.md
   - Stages:
       - Lens files and glass: lenses.md
       - Tracer and lens models: tracer.md

@@ -63,6 +63,7 @@ from camval.sensor.exposure import ExposureSettings, expose
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
 from camval.trace.mapping import lens_truth, needs_angle_model
+from camval.trace.system import from_paraxial
 
 REFERENCE_SPP = 256
 SAMPLE_COUNTS = (4, 16, 64)
@@ -71,11 +72,13 @@ SAMPLE_COUNTS = (4, 16, 64)
 def _scene(name: str, sensor: SensorModel, count: int):
     p = load_lens(name)
     par0 = paraxial_analysis(p, f_number=8.0)
-    wide, _ = needs_angle_model(lens_truth(p, par0, sensor), sensor)
+    wide, _ = needs_angle_model(lens_truth(from_paraxial(p, par0), sensor), sensor)
     board = load_target("checkerboard_9x6_60mm" if wide else "checkerboard_9x6_20mm")
     distance = default_distance_mm(board, par0.f_eq_mm, sensor) * (3.0 if wide else 1.0)
     par = paraxial_analysis(p, f_number=8.0, focus_mm=focus_for_distance(p, distance, f_number=8.0))
-    poses = board_poses(p, par, board, sensor, count=count, distance_mm=distance, seed=11)
+    poses = board_poses(
+        from_paraxial(p, par), board, sensor, count=count, distance_mm=distance, seed=11
+    )
     return p, par, board, poses
 
 
@@ -157,7 +160,8 @@ def ladder(
     ref_images, ref_s = _render(ref_model, par, board, poses, sensor, REFERENCE_SPP)
     ref_corners = _corners(ref_images, board, sensor)
     top = min(
-        sensor.half_diagonal_mm / sensor.pixel_pitch_mm, lens_truth(p, par, sensor).height_px[-1]
+        sensor.half_diagonal_mm / sensor.pixel_pitch_mm,
+        lens_truth(from_paraxial(p, par), sensor).height_px[-1],
     )
     radii = np.linspace(0, 0.98 * top, 40)
     ref_flat = film_irradiance(ref_model, par, flat, None, sensor, spp=REFERENCE_SPP, seed=7)
@@ -233,7 +237,13 @@ def auto_choices(name: str, sensor: SensorModel, count: int, rows: list[dict]) -
             t0 = time.perf_counter()
             try:
                 choice = choose_model(
-                    p, par, sensor, pts, tolerance_px=tol, target=board, poses=poses, spp=spp
+                    from_paraxial(p, par),
+                    sensor,
+                    pts,
+                    tolerance_px=tol,
+                    target=board,
+                    poses=poses,
+                    spp=spp,
                 )
             except CamvalError as e:
                 print(f"  auto {tol:g} px at {spp} spp: {e}", file=sys.stderr, flush=True)

@@ -13,7 +13,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_bytes", "json_safe", "write_json"]
+__all__ = ["atomic_write_bytes", "file_path_problem", "json_safe", "write_json"]
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -30,6 +30,36 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         if os.path.exists(tmp):
             os.remove(tmp)
         raise
+
+
+def file_path_problem(path: Path, *, folder_hint: str | None = None) -> str | None:
+    """Say why a file cannot be written at ``path``, or return None.
+
+    Checks only what the name says: that its folder exists and is a folder, and
+    that ``path`` is not itself a folder (whether the folder is writable is left to
+    the caller, or to the write).
+
+    Parameters
+    ----------
+    path : Path
+        Where the file is to be written.
+    folder_hint : str, optional
+        Added after ``"; "`` to the message where ``path`` is a folder (what to give
+        instead).
+
+    Returns
+    -------
+    str or None
+        The message, starting ``"{path}: "``; None when none of these is the case.
+    """
+    parent = path.parent if str(path.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        return f"{path}: {parent} is a file, not a folder"
+    if not parent.is_dir():
+        return f"{path}: the folder {parent} does not exist"
+    if path.is_dir():
+        return f"{path}: is a folder" + ("" if folder_hint is None else f"; {folder_hint}")
+    return None
 
 
 def json_safe(value: Any) -> Any:

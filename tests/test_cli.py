@@ -114,6 +114,23 @@ def test_user_errors_exit_2_one_line(capsys, argv, match):
     assert err.count("\n") == 1 and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    ("argv", "name"),
+    [
+        (["lens", "convert", str(PBRT_TABLES / "dgauss.50mm.dat")], "x.toml"),
+        (["lens", "draw", "dgauss.50mm", "-o"], "x.png"),
+        (["lens", "export-camera", "dgauss.50mm", "--format", "opencv", "-o"], "x.yaml"),
+    ],
+)
+def test_output_inside_a_file_says_the_parent_is_a_file(capsys, tmp_path, argv, name):
+    blocker = tmp_path / "notes.txt"
+    blocker.write_text("a file, not a folder\n")
+    out = blocker / name
+    code, _, err = run(capsys, *argv, str(out))
+    assert code == 2
+    assert err == f"camval: error: {out}: {blocker} is a file, not a folder\n"
+
+
 def test_bad_lens_file_from_subprocess(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text(

@@ -41,6 +41,8 @@ def _numbers(value: Any, prefix: str) -> dict[str, Any]:
         for i, v in enumerate(value):
             out.update(_numbers(v, f"{prefix}[{i}]"))
         return out
+    if hasattr(value, "item"):  # a numpy scalar
+        value = value.item()
     return {prefix: value}
 
 
@@ -52,7 +54,7 @@ def figures(lens: str) -> dict[str, Any]:
     out = {"passed": r["passed"]}
     for c in r["comparisons"]:
         for key in ("value", "tolerance", "passed", "noise_sigma"):
-            out[f"{c['name']}.{key}"] = c[key]
+            out.update(_numbers(c[key], f"{c['name']}.{key}"))
     out.update(_numbers(r["settings"], "settings"))
     return out
 

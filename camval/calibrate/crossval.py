@@ -150,8 +150,6 @@ def cross_validate(
     CalibrationError
         Fewer than six usable views (three a half), or the omnidirectional model.
     """
-    import cv2
-
     if camera_model == "omnidir":
         raise CalibrationError("--cross-validate supports the pinhole models and fisheye")
     used, _ = usable_views(detections)
@@ -159,22 +157,16 @@ def cross_validate(
         raise CalibrationError(
             f"cross-validation needs at least 6 views with the board (3 a half), got {len(used)}"
         )
-    order = np.random.default_rng(seed).permutation(len(used))
-    half_a = {id(used[k]) for k in order[: len(used) // 2]}
-    fits, names = [], []
-    for in_half in (lambda d: id(d) in half_a, lambda d: id(d) not in half_a):
-        dets = [
-            d if in_half(d) or not d.found else replace(d, found=False, reason="other half")
-            for d in detections
-        ]
-        fit = calibrate_robust(
-            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
-        )
-        fits.append((fit, dets))
-        names.append(
-            [d.image for d, v in zip(dets, fit.views, strict=True) if v.rms_px is not None]
-        )
-    (fa, da), (fb, db) = fits
+    (fa, da, names_a), (fb, db, names_b) = _calibrate_halves(
+        detections,
+        used,
+        corners_mm,
+        image_size,
+        camera_model=camera_model,
+        solver=solver,
+        device=device,
+        seed=seed,
+    )
     w, h = image_size
     u, v = np.meshgrid(np.linspace(0, w - 1, GRID[0]), np.linspace(0, h - 1, GRID[1]))
     pix = np.stack([u.ravel(), v.ravel()], axis=1)
@@ -188,10 +180,7 @@ def cross_validate(
             "do not reach far enough into the frame for this model"
         )
     length = np.hypot(*diff[ok].T)
-    hull = cv2.convexHull(np.concatenate([d.corners_px for d in used]).astype(np.float32))
-    inside = np.array(
-        [cv2.pointPolygonTest(hull, (float(x), float(y)), False) >= 0 for x, y in pix[ok]]
-    )
+    inside = _covered(pix[ok], used)
     if inside.sum() < 4:
         raise CalibrationError("the boards cover too little of the image to cross-validate")
     G, J_rot = _prediction(camera_model, pix[ok], ta, tb, rvec, fa, da, fb, db, corners_mm)
@@ -204,10 +193,61 @@ def cross_validate(
         predicted_rms_px=predicted,
         covered_rms_px=float(np.sqrt(np.mean(length[inside] ** 2))),
         covered_predicted_rms_px=covered,
-        views_a=names[0],
-        views_b=names[1],
+        views_a=names_a,
+        views_b=names_b,
         rotation_deg=float(np.degrees(np.linalg.norm(rvec))),
     )
+
+
+def _calibrate_halves(
+    detections: list[Detection],
+    used: list[Detection],
+    corners_mm: np.ndarray,
+    image_size: tuple[int, int],
+    *,
+    camera_model: CameraModel,
+    solver: str,
+    device: str,
+    seed: int,
+) -> list[tuple[CalibrationResult, list[Detection], list[str]]]:
+    """Split the usable views into two seeded halves and calibrate each (robustly).
+
+    Parameters
+    ----------
+    detections : list of Detection
+        Every image's detection.
+    used : list of Detection
+        The usable ones (:func:`~camval.calibrate.opencv.usable_views`); half A is
+        the first half of a seeded permutation of them, half B the rest.
+
+    Returns
+    -------
+    list of (CalibrationResult, list of Detection, list of str)
+        For half A then half B: the fit, the detections it was given (the other
+        half's views marked not found) and the images it used.
+    """
+    order = np.random.default_rng(seed).permutation(len(used))
+    half_a = {id(used[k]) for k in order[: len(used) // 2]}
+    halves = []
+    for in_half in (lambda d: id(d) in half_a, lambda d: id(d) not in half_a):
+        dets = [
+            d if in_half(d) or not d.found else replace(d, found=False, reason="other half")
+            for d in detections
+        ]
+        fit = calibrate_robust(
+            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
+        )
+        names = [d.image for d, v in zip(dets, fit.views, strict=True) if v.rms_px is not None]
+        halves.append((fit, dets, names))
+    return halves
+
+
+def _covered(pix: np.ndarray, used: list[Detection]) -> np.ndarray:
+    """Which pixels (N, 2) lie in the convex hull of every corner of ``used`` (N,) bool."""
+    import cv2
+
+    hull = cv2.convexHull(np.concatenate([d.corners_px for d in used]).astype(np.float32))
+    return np.array([cv2.pointPolygonTest(hull, (float(x), float(y)), False) >= 0 for x, y in pix])
 
 
 def _prediction(

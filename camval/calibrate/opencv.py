@@ -13,13 +13,23 @@ OpenCV's order, reprojection RMS, per-parameter standard deviations
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import Any, Literal
+from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 
+from camval.calibrate.results import (
+    _INTRINSIC_NAMES,
+    _N_DIST,
+    CAMERA_MODELS,
+    CalibrationError,
+    CalibrationResult,
+    CameraIntrinsics,
+    CameraModel,
+    InitialIntrinsics,
+    ViewResult,
+)
 from camval.detect.checkerboard import Detection
-from camval.errors import CamvalError
 
 __all__ = [
     "CAMERA_MODELS",
@@ -33,214 +43,6 @@ __all__ = [
     "project_points",
     "usable_views",
 ]
-
-CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"]
-CAMERA_MODELS = ("pinhole5", "rational8", "thinprism12", "fisheye", "omnidir")
-_INTRINSIC_NAMES = [
-    "fx",
-    "fy",
-    "cx",
-    "cy",
-    "k1",
-    "k2",
-    "p1",
-    "p2",
-    "k3",
-    "k4",
-    "k5",
-    "k6",
-    "s1",
-    "s2",
-    "s3",
-    "s4",
-    "tx",
-    "ty",
-]
-_N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4, "omnidir": 4}
-
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """A camera model to hold against the lens.
-
-    Attributes
-    ----------
-    camera_model : str
-        ``pinhole5``, ``rational8``, ``thinprism12`` (any OpenCV Brown-Conrady
-        length), ``fisheye`` or ``omnidir``.
-    K : ndarray of shape (3, 3)
-    dist : ndarray of shape (D,)
-    image_size : (width, height)
-    xi : float or None
-        Omnidirectional model parameter.
-    """
-
-    camera_model: str
-    K: np.ndarray
-    dist: np.ndarray
-    image_size: tuple[int, int]
-    xi: float | None = None
-
-
-@dataclass(frozen=True)
-class InitialIntrinsics:
-    """A starting point for a calibration (another tool's model, read with ``read_camera``).
-
-    Attributes
-    ----------
-    K : ndarray of shape (3, 3)
-        Camera matrix, px, pixel centres at integers.
-    dist : ndarray of shape (D,)
-        Distortion in OpenCV's order; padded with zeros or cut to the family's length.
-    xi : float or None
-        Mei's ξ (``omnidir``).
-    """
-
-    K: np.ndarray
-    dist: np.ndarray
-    xi: float | None = None
-
-    def dist_for(self, camera_model: str) -> np.ndarray:
-        """Return the distortion vector sized for ``camera_model`` (zeros past the guess's terms)."""
-        d = np.zeros(_N_DIST[camera_model])
-        src = np.asarray(self.dist, float).ravel()[: len(d)]
-        d[: len(src)] = src
-        return d
-
-
-class CalibrationError(CamvalError, RuntimeError):
-    """A calibration that cannot be done: too few views, all views fronto-parallel."""
-
-
-@dataclass(frozen=True)
-class ViewResult:
-    """One image in a calibration.
-
-    Attributes
-    ----------
-    image : str
-    found : bool
-    rms_px : float or None
-        Reprojection RMS of the view (None when the board was not found).
-    reason : str
-        Why not found, why the view was dropped, or why it is an outlier.
-    outlier : bool
-        RMS above three times the median of the views.
-    dropped_corners : tuple of int
-        Corners (board indices) dropped as outliers before the final solve.
-    square_px, sharpness_px : float or None
-        The detection's imaged square size and edge width (see
-        :class:`~camval.detect.checkerboard.Detection`).
-    accuracy_path : str
-        Which detection path produced the corners (a key of
-        :data:`~camval.detect.checkerboard.ACCURACY_PATHS`; ``""`` when not found).
-    """
-
-    image: str
-    found: bool
-    rms_px: float | None
-    reason: str = ""
-    outlier: bool = False
-    dropped_corners: tuple[int, ...] = ()
-    square_px: float | None = None
-    sharpness_px: float | None = None
-    accuracy_path: str = ""
-
-
-@dataclass(frozen=True)
-class CalibrationResult:
-    """A calibrated camera.
-
-    Attributes
-    ----------
-    camera_model : str
-        ``pinhole5``, ``rational8``, ``thinprism12`` or ``fisheye``.
-    image_size : tuple of int
-        (width, height).
-    K : ndarray of shape (3, 3)
-    dist : ndarray of shape (D,)
-        OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6 [s1 s2 s3 s4]]), the fisheye's
-        (k1 k2 k3 k4), or the omnidirectional model's (k1 k2 p1 p2).
-    xi : float or None
-        The omnidirectional (Mei) model's mirror parameter ξ.
-    rms_px : float
-        Reprojection RMS over every corner.
-    std : dict of str to float
-        Standard deviation of each intrinsic parameter (empty for fisheye, which
-        OpenCV does not report).
-    views : list of ViewResult
-    rvecs, tvecs : list of ndarray of shape (3,)
-        Pose of each found view (board to camera, mm).
-    solver : str
-    xi : float or None
-    notes : tuple of str
-        What was dropped (views, corners) and why, one line each.
-    """
-
-    camera_model: str
-    image_size: tuple[int, int]
-    K: np.ndarray
-    dist: np.ndarray
-    rms_px: float
-    std: dict[str, float]
-    views: list[ViewResult]
-    rvecs: list[np.ndarray] = field(repr=False)
-    tvecs: list[np.ndarray] = field(repr=False)
-    solver: str = "opencv"
-    xi: float | None = None
-    notes: tuple[str, ...] = ()
-
-    @property
-    def fx(self) -> float:
-        """Focal length in x, px."""
-        return float(self.K[0, 0])
-
-    @property
-    def fy(self) -> float:
-        """Focal length in y, px."""
-        return float(self.K[1, 1])
-
-    @property
-    def cx(self) -> float:
-        """Principal point x, px."""
-        return float(self.K[0, 2])
-
-    @property
-    def cy(self) -> float:
-        """Principal point y, px."""
-        return float(self.K[1, 2])
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON document (the ``camval calibrate --json`` keys)."""
-        return {
-            "solver": self.solver,
-            "camera_model": self.camera_model,
-            "image_size": list(self.image_size),
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "camera_matrix": self.K.tolist(),
-            "dist": self.dist.tolist(),
-            "rms_px": self.rms_px,
-            "xi": self.xi,
-            "std": self.std,
-            "notes": list(self.notes),
-            "views": [
-                {
-                    "image": v.image,
-                    "found": v.found,
-                    "rms_px": v.rms_px,
-                    "reason": v.reason,
-                    "outlier": v.outlier,
-                    "dropped_corners": list(v.dropped_corners),
-                    "square_px": v.square_px,
-                    "sharpness_px": v.sharpness_px,
-                    "accuracy_path": v.accuracy_path,
-                }
-                for v in self.views
-            ],
-        }
 
 
 def project_points(
@@ -403,26 +205,9 @@ def calibrate_opencv(
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
     img = [np.ascontiguousarray(d.corners_px, dtype=np.float64) for d in used]
     _check_views(obj, img, image_size, detections)
-    while True:
-        try:
-            rms, K, dist, rvecs, tvecs, std, xi, order = _solve(
-                camera_model, obj, img, image_size, fix_aspect, guess
-            )
-            break
-        except _SolverFailure as exc:
-            culprit = _culprit(exc, camera_model, obj, img, image_size, fix_aspect, guess)
-            if culprit is None or len(used) - 1 < 3:
-                names = ", ".join(d.image or "?" for d in used)
-                raise CalibrationError(
-                    f"OpenCV could not calibrate the {camera_model} model from {len(used)} views "
-                    f"({names}), and no single view is to blame: use views where the board "
-                    "fills more of the frame and is tilted 15-45°, or another camera model"
-                ) from None
-            rejected[id(used[culprit])] = (
-                f"ill-conditioned view dropped: OpenCV's {camera_model} calibration fails "
-                "with it and succeeds without it (its pose is not determined by its corners)"
-            )
-            del used[culprit], obj[culprit], img[culprit]
+    rms, K, dist, rvecs, tvecs, std, xi, order = _solve_dropping_failures(
+        used, obj, img, rejected, camera_model, image_size, fix_aspect, guess
+    )
     dropped: list[Detection] = []
     if order is not None:
         # the omnidirectional initialisation may drop views: carry them as unused
@@ -437,27 +222,6 @@ def calibrate_opencv(
     for o, p, r, t in zip(obj, img, rvecs, tvecs, strict=True):
         proj = project_points(camera_model, o, r, t, K, dist, xi)
         view_rms.append(float(np.sqrt(np.mean(np.sum((proj - p) ** 2, axis=1)))))
-    median = float(np.median(view_rms))
-    by_name = iter(zip(used, view_rms, strict=True))
-    views, nxt = [], next(by_name, None)
-    for d in detections:
-        if nxt is not None and d is nxt[0]:
-            rv = nxt[1]
-            bad = rv > 3 * median and rv > 0.1
-            views.append(
-                ViewResult(
-                    d.image, True, rv, "reprojection RMS over 3x the median" if bad else "", bad
-                )
-            )
-            nxt = next(by_name, None)
-        elif id(d) in rejected:
-            views.append(ViewResult(d.image, True, None, rejected[id(d)], outlier=True))
-        elif camera_model == "omnidir" and any(d is q for q in dropped):
-            views.append(
-                ViewResult(d.image, True, None, "not used by the omnidirectional initialisation")
-            )
-        else:
-            views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
     notes = tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected)
     return CalibrationResult(
         camera_model,
@@ -466,12 +230,99 @@ def calibrate_opencv(
         np.asarray(dist, float),
         float(rms),
         std,
-        views,
+        _view_results(detections, used, view_rms, rejected, dropped),
         rvecs,
         tvecs,
         xi=xi,
         notes=notes,
     )
+
+
+def _measured_view(image: str, rms_px: float, median_px: float) -> ViewResult:
+    """Report a view the calibration used: an outlier above 3x the median RMS."""
+    bad = rms_px > 3 * median_px and rms_px > 0.1
+    return ViewResult(
+        image, True, rms_px, "reprojection RMS over 3x the median" if bad else "", bad
+    )
+
+
+def _view_results(
+    detections: list[Detection],
+    used: list[Detection],
+    view_rms: list[float],
+    rejected: dict[int, str],
+    dropped: list[Detection],
+) -> list[ViewResult]:
+    """One :class:`ViewResult` per detection, in order.
+
+    Parameters
+    ----------
+    detections : list of Detection
+        Every image's detection.
+    used, view_rms : list of Detection, list of float
+        The views the solver used, in the detections' order, and their reprojection
+        RMS, px.
+    rejected : dict of int to str
+        ``id(detection)`` of the views dropped before or during the solve, with why.
+    dropped : list of Detection
+        Views the omnidirectional initialisation left out.
+    """
+    median = float(np.median(view_rms))
+    by_name = iter(zip(used, view_rms, strict=True))
+    views, nxt = [], next(by_name, None)
+    for d in detections:
+        if nxt is not None and d is nxt[0]:
+            views.append(_measured_view(d.image, nxt[1], median))
+            nxt = next(by_name, None)
+        elif id(d) in rejected:
+            views.append(ViewResult(d.image, True, None, rejected[id(d)], outlier=True))
+        elif any(d is q for q in dropped):
+            views.append(
+                ViewResult(d.image, True, None, "not used by the omnidirectional initialisation")
+            )
+        else:
+            views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
+    return views
+
+
+def _solve_dropping_failures(
+    used: list[Detection],
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    rejected: dict[int, str],
+    camera_model: str,
+    image_size: tuple[int, int],
+    fix_aspect: bool,
+    guess: InitialIntrinsics | None,
+) -> _Solution:
+    """Solve; while OpenCV fails, drop the one view it fails on (:func:`_culprit`) and retry.
+
+    A dropped view is removed from ``used``, ``obj`` and ``img`` in place and
+    recorded in ``rejected`` with why.
+
+    Raises
+    ------
+    CalibrationError
+        The solver fails and no single view is to blame, or dropping one would
+        leave fewer than three views.
+    """
+    while True:
+        try:
+            return _solve(camera_model, obj, img, image_size, fix_aspect, guess)
+        except _SolverFailure as exc:
+            culprit = _culprit(exc, camera_model, obj, img, image_size, fix_aspect, guess)
+            if culprit is None or len(used) - 1 < 3:
+                names = ", ".join(d.image or "?" for d in used)
+                raise CalibrationError(
+                    f"OpenCV could not calibrate the {camera_model} model from {len(used)} views "
+                    f"({names}), and no single view is to blame: use views where the board "
+                    "fills more of the frame and is tilted 15-45°, or another camera model"
+                ) from None
+            rejected[id(used[culprit])] = (
+                f"ill-conditioned view dropped: OpenCV's {camera_model} calibration fails "
+                "with it and succeeds without it (its pose is not determined by its corners)"
+            )
+            del used[culprit], obj[culprit], img[culprit]
 
 
 class _SolverFailure(Exception):
@@ -513,6 +364,24 @@ def _culprit(
     return None
 
 
+class _Solution(NamedTuple):
+    """One OpenCV solve's answer (OpenCV's arrays as it returns them).
+
+    ``std`` is empty for the fisheye and omnidirectional models; ``xi`` is the
+    omnidirectional model's, and ``order`` the indices of the views its solve kept,
+    in order (None for the other models).
+    """
+
+    rms: float
+    K: np.ndarray
+    dist: np.ndarray
+    rvecs: list[np.ndarray]
+    tvecs: list[np.ndarray]
+    std: dict[str, float]
+    xi: float | None
+    order: list[int] | None
+
+
 def _solve(
     camera_model: str,
     obj: list[np.ndarray],
@@ -520,7 +389,7 @@ def _solve(
     image_size: tuple[int, int],
     fix_aspect: bool,
     guess: InitialIntrinsics | None = None,
-) -> tuple[Any, ...]:
+) -> _Solution:
     """One OpenCV solve: rms, K, dist, rvecs, tvecs, std, xi, the omnidir view order."""
     import cv2
 
@@ -530,74 +399,127 @@ def _solve(
     if guess is not None:
         k0 = np.asarray(guess.K, np.float64).copy()
         d0 = guess.dist_for(camera_model)
-    std: dict[str, float] = {}
-    xi = None
-    order = None
     try:
         if camera_model == "omnidir":
-            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-10)
-            rms, K, xi_arr, dist, rvecs, tvecs, idx = cv2.omnidir.calibrate(
-                [o.reshape(1, -1, 3) for o in obj],
-                [p.reshape(1, -1, 2) for p in img],
-                (w, h),
-                None if guess is None else k0,
-                None if guess is None else np.array([[guess.xi or 0.0]]),
-                None if guess is None else d0.reshape(1, -1),
-                cv2.omnidir.CALIB_FIX_SKEW | (0 if guess is None else cv2.omnidir.CALIB_USE_GUESS),
-                crit,
-            )
-            xi = float(np.asarray(xi_arr).ravel()[0])
-            dist = np.asarray(dist).ravel()
-            kept = sorted(
-                zip(np.asarray(idx).ravel().tolist(), rvecs, tvecs, strict=True), key=lambda q: q[0]
-            )
-            order = [q[0] for q in kept]
-            rvecs, tvecs = [q[1] for q in kept], [q[2] for q in kept]
-        elif camera_model == "fisheye":
-            flags = (
-                cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
-                | cv2.fisheye.CALIB_FIX_SKEW
-                | cv2.fisheye.CALIB_CHECK_COND
-                | (0 if guess is None else cv2.fisheye.CALIB_USE_INTRINSIC_GUESS)
-            )
-            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-            rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
-                [o.reshape(-1, 1, 3) for o in obj],
-                [p.reshape(-1, 1, 2) for p in img],
-                (w, h),
-                k0.copy(),
-                d0.copy(),
-                flags=flags,
-                criteria=crit,
-            )
-            dist = np.asarray(dist).ravel()
-        else:
-            flags = 0
-            if camera_model in ("rational8", "thinprism12"):
-                flags |= cv2.CALIB_RATIONAL_MODEL
-            if camera_model == "thinprism12":
-                flags |= cv2.CALIB_THIN_PRISM_MODEL
-            if fix_aspect:
-                flags |= cv2.CALIB_FIX_ASPECT_RATIO
-            if guess is not None:
-                flags |= cv2.CALIB_USE_INTRINSIC_GUESS
-            crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-            rms, K, dist, rvecs, tvecs, std_int, _, _ = cv2.calibrateCameraExtended(
-                [o.astype(np.float64) for o in obj],
-                [p.astype(np.float64) for p in img],
-                (w, h),
-                None if guess is None else k0.copy(),
-                None if guess is None else d0.copy(),
-                flags=flags,
-                criteria=crit,
-            )
-            nd = _N_DIST[camera_model]
-            dist = np.asarray(dist).ravel()[:nd]
-            names = _INTRINSIC_NAMES[: 4 + nd]
-            std = {
-                n: float(v)
-                for n, v in zip(names, np.asarray(std_int).ravel()[: len(names)], strict=True)
-            }
+            return _solve_omnidir(obj, img, image_size, guess, k0, d0)
+        if camera_model == "fisheye":
+            return _solve_fisheye(obj, img, image_size, guess, k0, d0)
+        return _solve_pinhole(camera_model, obj, img, image_size, fix_aspect, guess, k0, d0)
     except cv2.error as exc:
         raise _SolverFailure(str(exc.err or exc)) from None
-    return rms, K, dist, rvecs, tvecs, std, xi, order
+
+
+def _solve_omnidir(
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    image_size: tuple[int, int],
+    guess: InitialIntrinsics | None,
+    k0: np.ndarray,
+    d0: np.ndarray,
+) -> _Solution:
+    """``cv2.omnidir.calibrate`` (zero skew), from ``k0``, ``d0`` and ξ only with a guess.
+
+    The poses come back sorted by view; ``order`` lists the views it kept.
+    """
+    import cv2
+
+    w, h = image_size
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 300, 1e-10)
+    rms, K, xi_arr, dist, rvecs, tvecs, idx = cv2.omnidir.calibrate(
+        [o.reshape(1, -1, 3) for o in obj],
+        [p.reshape(1, -1, 2) for p in img],
+        (w, h),
+        None if guess is None else k0,
+        None if guess is None else np.array([[guess.xi or 0.0]]),
+        None if guess is None else d0.reshape(1, -1),
+        cv2.omnidir.CALIB_FIX_SKEW | (0 if guess is None else cv2.omnidir.CALIB_USE_GUESS),
+        crit,
+    )
+    xi = float(np.asarray(xi_arr).ravel()[0])
+    dist = np.asarray(dist).ravel()
+    kept = sorted(
+        zip(np.asarray(idx).ravel().tolist(), rvecs, tvecs, strict=True), key=lambda q: q[0]
+    )
+    order = [q[0] for q in kept]
+    rvecs, tvecs = [q[1] for q in kept], [q[2] for q in kept]
+    return _Solution(rms, K, dist, rvecs, tvecs, {}, xi, order)
+
+
+def _solve_fisheye(
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    image_size: tuple[int, int],
+    guess: InitialIntrinsics | None,
+    k0: np.ndarray,
+    d0: np.ndarray,
+) -> _Solution:
+    """``cv2.fisheye.calibrate`` (zero skew, condition check) from ``k0`` and ``d0``.
+
+    OpenCV starts from them only with a guess; it reports no standard deviations.
+    """
+    import cv2
+
+    w, h = image_size
+    flags = (
+        cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC
+        | cv2.fisheye.CALIB_FIX_SKEW
+        | cv2.fisheye.CALIB_CHECK_COND
+        | (0 if guess is None else cv2.fisheye.CALIB_USE_INTRINSIC_GUESS)
+    )
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    rms, K, dist, rvecs, tvecs = cv2.fisheye.calibrate(
+        [o.reshape(-1, 1, 3) for o in obj],
+        [p.reshape(-1, 1, 2) for p in img],
+        (w, h),
+        k0.copy(),
+        d0.copy(),
+        flags=flags,
+        criteria=crit,
+    )
+    dist = np.asarray(dist).ravel()
+    return _Solution(rms, K, dist, rvecs, tvecs, {}, None, None)
+
+
+def _solve_pinhole(
+    camera_model: str,
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    image_size: tuple[int, int],
+    fix_aspect: bool,
+    guess: InitialIntrinsics | None,
+    k0: np.ndarray,
+    d0: np.ndarray,
+) -> _Solution:
+    """``cv2.calibrateCameraExtended`` for a Brown-Conrady model, with its std per intrinsic.
+
+    Starts from ``k0`` and ``d0`` only with a guess.
+    """
+    import cv2
+
+    w, h = image_size
+    flags = 0
+    if camera_model in ("rational8", "thinprism12"):
+        flags |= cv2.CALIB_RATIONAL_MODEL
+    if camera_model == "thinprism12":
+        flags |= cv2.CALIB_THIN_PRISM_MODEL
+    if fix_aspect:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if guess is not None:
+        flags |= cv2.CALIB_USE_INTRINSIC_GUESS
+    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+    rms, K, dist, rvecs, tvecs, std_int, _, _ = cv2.calibrateCameraExtended(
+        [o.astype(np.float64) for o in obj],
+        [p.astype(np.float64) for p in img],
+        (w, h),
+        None if guess is None else k0.copy(),
+        None if guess is None else d0.copy(),
+        flags=flags,
+        criteria=crit,
+    )
+    nd = _N_DIST[camera_model]
+    dist = np.asarray(dist).ravel()[:nd]
+    names = _INTRINSIC_NAMES[: 4 + nd]
+    std = {
+        n: float(v) for n, v in zip(names, np.asarray(std_int).ravel()[: len(names)], strict=True)
+    }
+    return _Solution(rms, K, dist, rvecs, tvecs, std, None, None)

@@ -158,8 +158,53 @@ def calibrate_robust(
     dets = list(detections)
     result = solve(dets)
     notes: list[str] = list(result.notes)
+    # corners far beyond the residual spread first: one bad corner makes its view look bad
+    dets, dropped_corners, said = _drop_outlier_corners(
+        result, dets, corners_mm, corner_sigma, max_corner_fraction
+    )
+    notes += said
+    if dropped_corners:
+        result = solve(dets)
+    # then views far above the others
+    dets, dropped_views, said = _drop_outlier_views(result, dets)
+    notes += said
+    if dropped_views:
+        result = solve(dets)
+    # the views dropped as outliers were found: say why they were not used
+    views = [
+        replace(v, found=True, reason=dropped_views[k], outlier=True) if k in dropped_views else v
+        for k, v in enumerate(result.views)
+    ]
+    views = [
+        replace(v, dropped_corners=tuple(dropped_corners.get(k, ()))) for k, v in enumerate(views)
+    ]
+    return replace(result, views=views, notes=tuple(dict.fromkeys(notes)))
 
-    # corners far beyond the residual spread
+
+def _drop_outlier_corners(
+    result: CalibrationResult,
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    corner_sigma: float,
+    max_corner_fraction: float,
+) -> tuple[list[Detection], dict[int, list[int]], list[str]]:
+    """Drop the corners whose residual in ``result`` is beyond ``corner_sigma`` σ.
+
+    σ is the per-axis residual spread, from the median residual length. When more
+    than ``max_corner_fraction`` of the corners (and more than one) are beyond it,
+    the residuals are heavy-tailed, a misfit: nothing is dropped and a note says so.
+
+    Returns
+    -------
+    detections : list of Detection
+        The detections less the dropped corners (a new list).
+    dropped : dict of int to list of int
+        Index of each view that lost corners, to the board indices it lost.
+    notes : list of str
+        One line each: what was dropped, or why nothing was.
+    """
+    dets = list(detections)
+    notes: list[str] = []
     res = corner_residuals_px(result, dets, corners_mm)
     lengths = np.concatenate([np.hypot(*e.T) for e in res if e is not None])
     sigma = float(np.median(lengths)) / math.sqrt(2 * math.log(2))
@@ -189,9 +234,25 @@ def calibrate_robust(
                 f"({limit:.3f} px)"
             )
             dets[k] = replace(dets[k], corners_px=dets[k].corners_px[~far], ids=dets[k].ids[~far])
-        result = solve(dets)
+    return dets, dropped_corners, notes
 
-    # views far above the others: dropped, if at least three views remain
+
+def _drop_outlier_views(
+    result: CalibrationResult, detections: list[Detection]
+) -> tuple[list[Detection], dict[int, str], list[str]]:
+    """Drop the views ``result`` flags as outliers, if at least three views remain.
+
+    Returns
+    -------
+    detections : list of Detection
+        The detections with the dropped views marked not found, with why (a new list).
+    dropped : dict of int to str
+        Index of each dropped view, to why.
+    notes : list of str
+        One line a dropped view.
+    """
+    dets = list(detections)
+    notes: list[str] = []
     bad = [k for k, v in enumerate(result.views) if v.outlier and v.rms_px is not None]
     used = sum(v.rms_px is not None for v in result.views)
     dropped_views: dict[int, str] = {}
@@ -205,14 +266,4 @@ def calibrate_robust(
             dropped_views[k] = why
             notes.append(f"{dets[k].image}: {why}")
             dets[k] = replace(dets[k], found=False, reason=why)
-        result = solve(dets)
-
-    # the views dropped as outliers were found: say why they were not used
-    views = [
-        replace(v, found=True, reason=dropped_views[k], outlier=True) if k in dropped_views else v
-        for k, v in enumerate(result.views)
-    ]
-    views = [
-        replace(v, dropped_corners=tuple(dropped_corners.get(k, ()))) for k, v in enumerate(views)
-    ]
-    return replace(result, views=views, notes=tuple(dict.fromkeys(notes)))
+    return dets, dropped_views, notes

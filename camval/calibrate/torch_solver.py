@@ -14,10 +14,13 @@ autograd, and the parameter covariance ``σ² (JᵀJ)⁻¹``. It runs on CPU or 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from camval.calibrate.opencv import (
+from camval.calibrate.opencv import _check_views, _measured_view, usable_views
+from camval.calibrate.results import (
     _INTRINSIC_NAMES,
     _N_DIST,
     CAMERA_MODELS,
@@ -25,10 +28,13 @@ from camval.calibrate.opencv import (
     CalibrationResult,
     InitialIntrinsics,
     ViewResult,
-    _check_views,
-    usable_views,
 )
 from camval.detect.checkerboard import Detection
+
+if TYPE_CHECKING:
+    import torch
+
+    Residual = Callable[[torch.Tensor], torch.Tensor]
 
 __all__ = ["calibrate_torch", "zhang_initialisation"]
 
@@ -123,9 +129,6 @@ def calibrate_torch(
     intrinsics start from it (the poses from Zhang's initialisation either way).
     """
     import torch
-    from kornia.geometry.calibration import distort_points
-    from kornia.geometry.camera import distort_points_kannala_brandt
-    from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
     supported = tuple(m for m in CAMERA_MODELS if m != "omnidir")
     if camera_model not in supported:
@@ -139,25 +142,98 @@ def calibrate_torch(
     _check_views(obj, img, image_size, detections)
     K0, rv0, tv0 = zhang_initialisation(obj, img)
     nd = _N_DIST[camera_model]
-    fisheye = camera_model == "fisheye"
+    nv = len(obj)
+    d0 = np.zeros(nd) if guess is None else guess.dist_for(camera_model)
+    if guess is not None:
+        K0 = np.asarray(guess.K, float)
+    theta = torch.as_tensor(_pack_parameters(K0, d0, rv0, tv0), dtype=torch.float64, device=device)
+    residual = _reprojection_residual(
+        obj, img, nd, fisheye=camera_model == "fisheye", device=device
+    )
+    theta, r, cost = _levenberg_marquardt(residual, theta, iterations)
+    cov = _parameter_covariance(residual, theta, r, cost)
+    p = theta.detach().cpu().numpy()
+    K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
+    res = r.detach().cpu().numpy().reshape(-1, 2)
+    per_view = np.split(res, np.cumsum([len(o) for o in obj])[:-1])
+    view_rms = [float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) for e in per_view]
+    rvecs = list(p[4 + nd : 4 + nd + 3 * nv].reshape(nv, 3))
+    tvecs = list(p[4 + nd + 3 * nv :].reshape(nv, 3))
+    rms = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
+    return CalibrationResult(
+        camera_model,
+        tuple(image_size),
+        K,
+        p[4 : 4 + nd].copy(),
+        rms,
+        _intrinsic_std(cov, camera_model, nd),
+        _view_results(detections, used, rejected, view_rms),
+        rvecs,
+        tvecs,
+        solver="torch",
+        notes=tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected),
+    )
+
+
+def _pack_parameters(
+    K: np.ndarray, dist: np.ndarray, rvecs: list[np.ndarray], tvecs: list[np.ndarray]
+) -> np.ndarray:
+    """Pack the solver's parameter vector ``(fx, fy, cx, cy, dist..., rvecs..., tvecs...)``.
+
+    Parameters
+    ----------
+    K : ndarray of shape (3, 3)
+    dist : ndarray of shape (D,)
+    rvecs, tvecs : lists of V ndarrays of shape (3,)
+        Every view's pose (board to camera, mm).
+
+    Returns
+    -------
+    ndarray of shape (4 + D + 6 V,)
+    """
+    return np.concatenate(
+        [
+            [K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
+            dist,
+            np.concatenate(rvecs),
+            np.concatenate(tvecs),
+        ]
+    )
+
+
+def _reprojection_residual(
+    obj: list[np.ndarray], img: list[np.ndarray], nd: int, *, fisheye: bool, device: str
+) -> Residual:
+    """Build the joint solve's residual function: parameters to (projected - detected).
+
+    Parameters
+    ----------
+    obj, img : lists of ndarray of shapes (N, 3) and (N, 2)
+        Every view's board corners (mm) and their pixels.
+    nd : int
+        Number of distortion terms.
+    fisheye : bool
+        Kannala-Brandt projection; else OpenCV's Brown-Conrady family.
+    device : str
+        Torch device.
+
+    Returns
+    -------
+    callable
+        Tensor of shape (4 + nd + 6 V,) (:func:`_pack_parameters`' order) to the
+        residual tensor of shape (2 N,), x and y of each corner of every view.
+    """
+    import torch
+    from kornia.geometry.calibration import distort_points
+    from kornia.geometry.camera import distort_points_kannala_brandt
+    from kornia.geometry.conversions import axis_angle_to_rotation_matrix
+
     nv = len(obj)
     dt = torch.float64
     counts = [len(o) for o in obj]
     X = torch.as_tensor(np.concatenate(obj), dtype=dt, device=device)
     U = torch.as_tensor(np.concatenate(img), dtype=dt, device=device)
     view_of = torch.as_tensor(np.repeat(np.arange(nv), counts), device=device)
-    d0 = np.zeros(nd) if guess is None else guess.dist_for(camera_model)
-    if guess is not None:
-        K0 = np.asarray(guess.K, float)
-    theta0 = np.concatenate(
-        [
-            [K0[0, 0], K0[1, 1], K0[0, 2], K0[1, 2]],
-            d0,
-            np.concatenate(rv0),
-            np.concatenate(tv0),
-        ]
-    )
-    theta = torch.as_tensor(theta0, dtype=dt, device=device)
 
     def residual(p: torch.Tensor) -> torch.Tensor:
         fx, fy, cx, cy = p[0], p[1], p[2], p[3]
@@ -183,6 +259,30 @@ def calibrate_torch(
             uv = distort_points(ideal, K, dist)
         return (uv - U).reshape(-1)
 
+    return residual
+
+
+def _levenberg_marquardt(
+    residual: Residual, theta: torch.Tensor, iterations: int
+) -> tuple[torch.Tensor, torch.Tensor, float]:
+    """Damped Gauss-Newton from ``theta``, the Jacobian by forward-mode autograd.
+
+    The damping (Marquardt's, on the diagonal of ``JᵀJ``) starts at 1e-3, is divided
+    by ten after a step that lowers the cost and multiplied by ten (at most 20 times
+    an iteration) after one that does not. The solve ends after ``iterations``, or
+    at the first iteration that lowers the cost by no more than 1e-14 of itself.
+
+    Returns
+    -------
+    theta : tensor
+        The parameters reached.
+    r : tensor
+        The residuals there.
+    cost : float
+        Their sum of squares.
+    """
+    import torch
+
     lam = 1e-3
     r = residual(theta)
     cost = float(r @ r)
@@ -204,6 +304,29 @@ def calibrate_torch(
             lam *= 10
         if not improved:
             break
+    return theta, r, cost
+
+
+def _parameter_covariance(
+    residual: Residual, theta: torch.Tensor, r: torch.Tensor, cost: float
+) -> torch.Tensor:
+    """``σ² (JᵀJ)⁻¹`` of every parameter at the solution, ``σ² = cost / (m - n)``.
+
+    Parameters
+    ----------
+    residual : callable
+        The residual function (:func:`_reprojection_residual`).
+    theta, r : tensor
+        The solution and its residuals.
+    cost : float
+        Their sum of squares.
+
+    Returns
+    -------
+    tensor of shape (n, n)
+    """
+    import torch
+
     m, n = r.numel(), theta.numel()
     J = torch.func.jacfwd(residual)(theta)
     sigma2 = cost / max(m - n, 1)
@@ -214,45 +337,37 @@ def calibrate_torch(
     scale = torch.where(scale > 0, scale, torch.ones_like(scale))
     Js = J / scale
     cov = sigma2 * torch.linalg.pinv(Js.T @ Js) / torch.outer(scale, scale)
-    p = theta.detach().cpu().numpy()
+    return cov
+
+
+def _intrinsic_std(cov: torch.Tensor, camera_model: str, nd: int) -> dict[str, float]:
+    """Name the standard deviation of each intrinsic (the first ``4 + nd`` parameters)."""
     std_all = np.sqrt(np.clip(np.diag(cov.detach().cpu().numpy()), 0, None))
-    K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
     names = ["fx", "fy", "cx", "cy"] + (
-        ["k1", "k2", "k3", "k4"] if fisheye else _INTRINSIC_NAMES[4 : 4 + nd]
+        ["k1", "k2", "k3", "k4"] if camera_model == "fisheye" else _INTRINSIC_NAMES[4 : 4 + nd]
     )
-    std = {name: float(s) for name, s in zip(names, std_all[: 4 + nd], strict=True)}
-    res = r.detach().cpu().numpy().reshape(-1, 2)
-    per_view = np.split(res, np.cumsum(counts)[:-1])
-    view_rms = [float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) for e in per_view]
+    return {name: float(s) for name, s in zip(names, std_all[: 4 + nd], strict=True)}
+
+
+def _view_results(
+    detections: list[Detection],
+    used: list[Detection],
+    rejected: dict[int, str],
+    view_rms: list[float],
+) -> list[ViewResult]:
+    """One :class:`ViewResult` per detection: measured, rejected as degenerate, or not found.
+
+    ``view_rms`` is the reprojection RMS of each of ``used``, px; ``rejected`` maps
+    ``id(detection)`` to why it was not used.
+    """
     median = float(np.median(view_rms))
     rms_by_det = dict(zip((id(d) for d in used), view_rms, strict=True))
     views = []
     for d in detections:
         if id(d) in rms_by_det:
-            rv = rms_by_det[id(d)]
-            bad = rv > 3 * median and rv > 0.1
-            views.append(
-                ViewResult(
-                    d.image, True, rv, "reprojection RMS over 3x the median" if bad else "", bad
-                )
-            )
+            views.append(_measured_view(d.image, rms_by_det[id(d)], median))
         elif id(d) in rejected:
             views.append(ViewResult(d.image, True, None, rejected[id(d)], outlier=True))
         else:
             views.append(ViewResult(d.image, False, None, d.reason or "too few corners"))
-    rvecs = list(p[4 + nd : 4 + nd + 3 * nv].reshape(nv, 3))
-    tvecs = list(p[4 + nd + 3 * nv :].reshape(nv, 3))
-    rms = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
-    return CalibrationResult(
-        camera_model,
-        tuple(image_size),
-        K,
-        p[4 : 4 + nd].copy(),
-        rms,
-        std,
-        views,
-        rvecs,
-        tvecs,
-        solver="torch",
-        notes=tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected),
-    )
+    return views

@@ -13,16 +13,53 @@ from camval.cli.render import parse_size
 __all__ = ["register"]
 
 
+_DAT_CONVENTIONS = ["auto", "separation-after", "separation-before"]
+
+
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``lens`` command group."""
     lens = sub.add_parser("lens", help="lens prescriptions: list, info, convert")
     lsub = lens.add_subparsers(dest="lens_command", metavar="SUBCOMMAND")
     lsub.required = True
+    for add in (
+        _add_list,
+        _add_info,
+        _add_distortion,
+        _add_vignetting,
+        _add_spot,
+        _add_draw,
+        _add_convert,
+        _add_camera_models,
+        _add_export_camera,
+    ):
+        add(lsub)
 
+
+def _add_dat_convention(p: argparse.ArgumentParser) -> None:
+    """Add ``--dat-convention`` (the thickness column of a pbrt table)."""
+    p.add_argument(
+        "--dat-convention",
+        choices=_DAT_CONVENTIONS,
+        default="auto",
+        help="thickness column of a pbrt .dat table",
+    )
+
+
+def _add_sensor(p: argparse.ArgumentParser) -> None:
+    """Add ``--size WxH`` and ``--pixel-um`` (the sensor of a camera-model fit)."""
+    p.add_argument("--size", default="1280x960", metavar="WxH", help="sensor size, px")
+    p.add_argument("--pixel-um", type=float, default=20.0, help="pixel pitch, µm")
+
+
+def _add_list(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens list``."""
     p = lsub.add_parser("list", help="list the shipped lenses")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(run=_list)
 
+
+def _add_info(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens info``."""
     p = lsub.add_parser("info", help="paraxial summary of a lens")
     p.add_argument(
         "lens",
@@ -44,15 +81,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         default=None,
         help="wavelength, nm (default: the lens's reference)",
     )
-    p.add_argument(
-        "--dat-convention",
-        choices=["auto", "separation-after", "separation-before"],
-        default="auto",
-        help="thickness column of a pbrt .dat table",
-    )
+    _add_dat_convention(p)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(run=_info)
 
+
+def _add_distortion(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens distortion``."""
     p = lsub.add_parser("distortion", help="real chief-ray distortion against field angle")
     p.add_argument("lens", metavar="LENS")
     p.add_argument("--focus-mm", type=float, default=None)
@@ -64,6 +99,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_distortion)
 
+
+def _add_vignetting(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens vignetting``."""
     p = lsub.add_parser("vignetting", help="relative illumination against image height")
     p.add_argument("lens", metavar="LENS")
     p.add_argument("--f-number", type=float, default=None)
@@ -74,6 +112,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_vignetting)
 
+
+def _add_spot(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens spot``."""
     p = lsub.add_parser(
         "spot", help="spot centroid against the chief ray, and lateral colour, at a field"
     )
@@ -85,6 +126,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_spot)
 
+
+def _add_draw(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens draw``."""
     p = lsub.add_parser("draw", help="draw the elements with traced ray fans")
     p.add_argument("lens", metavar="LENS")
     p.add_argument("-o", "--output", required=True, metavar="FILE.png")
@@ -92,15 +136,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--focus-mm", type=float, default=None)
     p.set_defaults(run=_draw)
 
+
+def _add_convert(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens convert``."""
     p = lsub.add_parser("convert", help="convert a .dat or .zmx lens to camval's TOML format")
     p.add_argument("input", metavar="IN")
     p.add_argument("output", metavar="OUT")
-    p.add_argument(
-        "--dat-convention",
-        choices=["auto", "separation-after", "separation-before"],
-        default="auto",
-        help="thickness column of a pbrt .dat table",
-    )
+    _add_dat_convention(p)
     p.add_argument(
         "--abbe-from-catalog",
         action="store_true",
@@ -109,13 +151,15 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--name", default=None, help="lens name written into the file")
     p.set_defaults(run=_convert)
 
+
+def _add_camera_models(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens camera-models``."""
     p = lsub.add_parser(
         "camera-models",
         help="fit camera-model families to the real chief-ray mapping; recommend the cheapest",
     )
     p.add_argument("lens", metavar="LENS")
-    p.add_argument("--size", default="1280x960", metavar="WxH", help="sensor size, px")
-    p.add_argument("--pixel-um", type=float, default=20.0, help="pixel pitch, µm")
+    _add_sensor(p)
     p.add_argument("--focus-mm", type=float, default=None)
     p.add_argument(
         "--distance-mm",
@@ -136,6 +180,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_camera_models)
 
+
+def _add_export_camera(lsub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``lens export-camera``."""
     p = lsub.add_parser(
         "export-camera",
         help="write a fitted camera model as OpenCV YAML, COLMAP cameras.txt, mrcal or Kalibr",
@@ -153,12 +200,21 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         metavar="NAME",
         help="camera-model family (default: the one camera-models recommends)",
     )
-    p.add_argument("--size", default="1280x960", metavar="WxH", help="sensor size, px")
-    p.add_argument("--pixel-um", type=float, default=20.0, help="pixel pitch, µm")
+    _add_sensor(p)
     p.add_argument("--focus-mm", type=float, default=None)
     p.add_argument("-o", "--output", required=True, metavar="FILE", help="file to write")
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_export_camera)
+
+
+def _output_folder_problem(out: Path) -> str | None:
+    """Return why ``out`` cannot be written for want of a folder; None when its folder exists."""
+    parent = out.parent
+    if parent.exists() and not parent.is_dir():
+        return f"{parent} is a file, not a folder"
+    if not parent.is_dir():
+        return f"the folder {parent} does not exist"
+    return None
 
 
 def _list(args: argparse.Namespace) -> int:
@@ -289,8 +345,9 @@ def _convert(args: argparse.Namespace) -> int:
     out = Path(args.output)
     if out.suffix.lower() != ".toml":
         raise LensFileError(out, "the output must be a .toml file")
-    if not out.parent.is_dir():
-        raise LensFileError(out, f"the folder {out.parent} does not exist")
+    problem = _output_folder_problem(out)
+    if problem is not None:
+        raise LensFileError(out, problem)
     write_lens_toml(p, out)
     print(f"Wrote {out}")
     return 0
@@ -378,8 +435,9 @@ def _draw(args: argparse.Namespace) -> int:
     from camval.trace.draw import draw_lens
 
     out = Path(args.output)
-    if not out.parent.is_dir():
-        raise CamvalError(f"{out}: the folder {out.parent} does not exist")
+    problem = _output_folder_problem(out)
+    if problem is not None:
+        raise CamvalError(f"{out}: {problem}")
     p = load_lens(args.lens)
     draw_lens(p, out, f_number=args.f_number, focus_mm=args.focus_mm)
     print(f"Wrote {out}")
@@ -478,8 +536,9 @@ def _export_camera(args: argparse.Namespace) -> int:
             f"unknown --model {args.model!r}; use one of {', '.join(MODEL_FAMILIES)}"
         )
     out = Path(args.output)
-    if not (out.parent if str(out.parent) else Path(".")).is_dir():
-        raise CameraExportError(f"{out}: the folder {out.parent} does not exist")
+    problem = _output_folder_problem(out)
+    if problem is not None:
+        raise CameraExportError(f"{out}: {problem}")
     try:
         w, h = parse_size(args.size)
     except argparse.ArgumentTypeError as exc:

@@ -118,13 +118,18 @@ def _export(args: argparse.Namespace) -> int:
         progress=not args.json,
     )
     write_lensfun_xml(e, out)
-    doc = _summary(e, str(out))
     if args.json:
-        print(dumps_json(doc))
+        print(dumps_json(_summary(e, str(out))))
         return 0
+    _print_report(e, str(out))
+    return 0
+
+
+def _print_report(e: Any, path: str) -> None:
+    """Print the written profile's terms and residuals (the text form of :func:`_summary`)."""
     d = e.written_distortion
     a, b, c = d.ptlens
-    print(f"Wrote {out}: {e.maker} / {e.model}, crop {e.crop_factor:g}, focal {e.focals_mm}")
+    print(f"Wrote {path}: {e.maker} / {e.model}, crop {e.crop_factor:g}, focal {e.focals_mm}")
     how = (
         "joint (minimax) fit over every distance"
         if e.distortion_fit == "joint"
@@ -164,7 +169,6 @@ def _export(args: argparse.Namespace) -> int:
         f"({'within' if ok_d else 'beyond'} {_DISTORTION_TARGET_MM * 1000:g} um), "
         f"RI {e.max_vignetting_residual:.4f} ({'within' if ok_v else 'beyond'} {_RI_TARGET:g})"
     )
-    return 0
 
 
 def _dist(distance_m: float) -> str:

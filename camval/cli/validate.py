@@ -31,6 +31,24 @@ _IMAGE_SUFFIXES = {
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the validation commands."""
+    _add_validate(sub)
+    _add_check_model(sub)
+    _add_compare_real(sub)
+    p = sub.add_parser("report", help="re-render index.html (and junit.xml) from a report.json")
+    p.add_argument("json_path", metavar="JSON")
+    p.set_defaults(run=_report)
+
+
+def _add_calibration_choices(p: argparse.ArgumentParser) -> None:
+    """Add ``--camera-model`` and ``--solver`` (how the captures are calibrated)."""
+    p.add_argument(
+        "--camera-model", choices=["auto", "pinhole5", "rational8", "fisheye"], default="auto"
+    )
+    p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")
+
+
+def _add_validate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``validate``."""
     p = sub.add_parser(
         "validate", help="render, calibrate and compare a lens with its camera model"
     )
@@ -44,10 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     )
     p.add_argument("--poses", type=int, default=15)
     add_model_arguments(p)
-    p.add_argument(
-        "--camera-model", choices=["auto", "pinhole5", "rational8", "fisheye"], default="auto"
-    )
-    p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")
+    _add_calibration_choices(p)
     p.add_argument("--spp", type=int, default=16)
     p.add_argument("--size", type=parse_size, default=(1280, 960), metavar="WxH")
     p.add_argument("--pixel-um", type=float, default=20.0)
@@ -77,6 +92,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _add_scale_arguments(p)
     p.set_defaults(run=_validate)
 
+
+def _add_check_model(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``check-model``."""
     p = sub.add_parser(
         "check-model", help="compare a claimed camera model with the lens (no rendering)"
     )
@@ -121,6 +139,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     _add_scale_arguments(p)
     p.set_defaults(run=_check_model)
 
+
+def _add_compare_real(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``compare-real``."""
     p = sub.add_parser(
         "compare-real", help="calibrate real captures and compare them with the lens"
     )
@@ -129,19 +150,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--flatfield", default=None, metavar="DIR")
     p.add_argument("--target", required=True)
     p.add_argument("--pixel-um", type=float, required=True)
-    p.add_argument(
-        "--camera-model", choices=["auto", "pinhole5", "rational8", "fisheye"], default="auto"
-    )
-    p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")
+    _add_calibration_choices(p)
     p.add_argument("--focus-mm", type=float, default=None)
     p.add_argument("--f-number", type=float, default=None)
     p.add_argument("--tolerances", default=None, metavar="FILE")
     p.add_argument("-o", "--output", default=None, metavar="DIR")
     p.set_defaults(run=_compare_real)
-
-    p = sub.add_parser("report", help="re-render index.html (and junit.xml) from a report.json")
-    p.add_argument("json_path", metavar="JSON")
-    p.set_defaults(run=_report)
 
 
 def _numbers(option: str) -> Any:

@@ -308,28 +308,10 @@ def detect_checkerboard(
     g = to_uint8(image)
     size = (g.shape[1], g.shape[0])
     n = inner_corners[0] * inner_corners[1]
-    corners, how, path = None, "", ""
     if method == "sb":
-        located, found_how = _locate(g, inner_corners)
-        if located is not None:
-            corners, path = _accurate_sb(
-                image, g, inner_corners, located, "exhaustive" in found_how
-            )
-            how = ACCURACY_PATHS.get(path, "")
-            if corners is None:
-                half = _window_from_squares(located, inner_corners)
-                corners = refine_corners(image, located, half_window_px=half)
-                path = "cornersubpix-after-sb"
-                how = f"{ACCURACY_PATHS[path]} ({2 * half + 1} px window)"
-            how = f"{found_how}; {how}"
+        corners, how, path = _sb_corners(image, g, inner_corners)
     elif method == "subpix":
-        ok, c = cv2.findChessboardCorners(
-            g, inner_corners, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-        )
-        if ok and c is not None and len(c) == n:
-            corners = refine_corners(image, c.reshape(-1, 2))
-            path = "cornersubpix-after-classic"
-            how = ACCURACY_PATHS[path]
+        corners, how, path = _classic_corners(image, g, inner_corners)
     else:
         raise CamvalError(f"unknown detection method {method!r}; use 'sb' or 'subpix'")
     if corners is None:
@@ -357,6 +339,61 @@ def detect_checkerboard(
         method=how,
         accuracy_path=path,
     )
+
+
+def _sb_corners(
+    image: np.ndarray, gray: np.ndarray, pattern: tuple[int, int]
+) -> tuple[np.ndarray | None, str, str]:
+    """Locate the board with SB, then place its corners (SB's accuracy pass, else cornerSubPix).
+
+    Parameters
+    ----------
+    image : ndarray of shape (H, W)
+        The linear image.
+    gray : ndarray of uint8, shape (H, W)
+        Its 8-bit scaling.
+    pattern : (cols, rows)
+        Inner corners.
+
+    Returns
+    -------
+    corners : ndarray of shape (N, 2) or None
+        None when no board was located.
+    how : str
+        How the board was located and its corners placed (a sentence).
+    path : str
+        The key of :data:`ACCURACY_PATHS` of the step that placed them.
+    """
+    located, found_how = _locate(gray, pattern)
+    if located is None:
+        return None, "", ""
+    corners, path = _accurate_sb(image, gray, pattern, located, "exhaustive" in found_how)
+    how = ACCURACY_PATHS.get(path, "")
+    if corners is None:
+        half = _window_from_squares(located, pattern)
+        corners = refine_corners(image, located, half_window_px=half)
+        path = "cornersubpix-after-sb"
+        how = f"{ACCURACY_PATHS[path]} ({2 * half + 1} px window)"
+    return corners, f"{found_how}; {how}", path
+
+
+def _classic_corners(
+    image: np.ndarray, gray: np.ndarray, pattern: tuple[int, int]
+) -> tuple[np.ndarray | None, str, str]:
+    """Find the board with the classic finder and refine its corners with cornerSubPix.
+
+    Parameters and returns are those of :func:`_sb_corners`.
+    """
+    import cv2
+
+    n = pattern[0] * pattern[1]
+    ok, c = cv2.findChessboardCorners(
+        gray, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    )
+    if not (ok and c is not None and len(c) == n):
+        return None, "", ""
+    path = "cornersubpix-after-classic"
+    return refine_corners(image, c.reshape(-1, 2)), ACCURACY_PATHS[path], path
 
 
 def _edge_width_px(gray: np.ndarray) -> float:

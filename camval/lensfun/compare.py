@@ -271,81 +271,20 @@ def check_lensfun(
     """
     from camval.optics.library import load_lens
     from camval.optics.paraxial import paraxial_analysis
-    from camval.validate.run import Comparison, LensValidation, _lens_provenance
+    from camval.validate.run import LensValidation, _lens_provenance
     from camval.validate.tolerances import load_tolerances
 
     p = lens if isinstance(lens, Prescription) else load_lens(lens)
     prof = find_profile(model, maker=maker, crop_factor=crop_factor, xml_path=xml_path)
-    lo, hi = prof.focal_range_mm
-    if focal_mm is None:
-        if hi - lo > 1e-6:
-            raise CamvalError(
-                f"{prof.model} is a zoom ({lo:g}-{hi:g} mm): pass --focal with the focal length"
-            )
-        focal_mm = lo
+    focal_mm = _profile_focal_mm(prof, focal_mm)
     focus = math.inf if distance_m is None or distance_m >= 1e3 else distance_m * 1000.0
     par = paraxial_analysis(p, focus_mm=focus)
     tol = load_tolerances(tolerances, p.name, LENSFUN_TOLERANCES)
     dist = distortion_comparison(p, prof, focal_mm, par)
-    comps = [
-        Comparison(
-            "lensfun_distortion_max",
-            dist["max_difference_mm"],
-            tol["lensfun_distortion_max_mm"],
-            "mm",
-            dist["max_difference_mm"] <= tol["lensfun_distortion_max_mm"],
-            f"{dist['model']} after a focal scale of {dist['focal_scale']:.5f}; the "
-            f"prescription's distortion reaches {dist['max_prescription_pct']:+.2f} %"
-            + (f"; {dist['note']}" if dist["note"] else ""),
-        ),
-        Comparison(
-            "lensfun_distortion_rms",
-            dist["rms_difference_mm"],
-            tol["lensfun_distortion_rms_mm"],
-            "mm",
-            dist["rms_difference_mm"] <= tol["lensfun_distortion_rms_mm"],
-            "",
-        ),
-    ]
-    settings = sorted(
-        {(n, d) for fo, n, d in prof.vignetting_settings if abs(fo - focal_mm) < 1e-6}
-    )
-    if f_number is not None:
-        settings = [s for s in settings if abs(s[0] - f_number) < 1e-3] or [
-            (f_number, distance_m or 1e4)
-        ]
-    if distance_m is not None:
-        settings = [s for s in settings if abs(s[1] - distance_m) < 1e-3 * max(1, distance_m)] or [
-            (s[0], distance_m) for s in settings
-        ]
+    settings = _vignetting_settings(prof, focal_mm, f_number, distance_m)
     vig = _vignetting(p, prof, focal_mm, settings) if settings else []
-    for v in vig:
-        if "error" in v:
-            continue
-        comps.append(
-            Comparison(
-                f"lensfun_vignetting_f{v['f_number']:g}_{v['distance_m']:g}m",
-                v["max_difference"],
-                tol["lensfun_vignetting_max"],
-                "",
-                v["max_difference"] <= tol["lensfun_vignetting_max"],
-                "lensfun's falloff against traced relative illumination (a camera adds its "
-                "sensor's angular response)",
-            )
-        )
     tca = _tca(p, prof, focal_mm, par)
-    if tca is not None:
-        worst = max(tca["red"]["max_difference_mm"], tca["blue"]["max_difference_mm"])
-        comps.append(
-            Comparison(
-                "lensfun_tca_max",
-                worst,
-                tol["lensfun_tca_max_mm"],
-                "mm",
-                worst <= tol["lensfun_tca_max_mm"],
-                f"{tca['model']}; red vs C line, blue vs F line (bands, not lines)",
-            )
-        )
+    comps = _comparisons(dist, vig, tca, tol)
     doc = {
         "lens": {"maker": prof.maker, "model": prof.model, "source": prof.source},
         "crop_factor": prof.crop_factor,
@@ -366,3 +305,99 @@ def check_lensfun(
     return LensValidation(
         p.name, all(c.passed for c in comps), comps, run_settings, {"lensfun": doc}
     )
+
+
+def _profile_focal_mm(prof: LensfunProfile, focal_mm: float | None) -> float:
+    """Return the focal length to compare at: the one asked for, or a prime's own.
+
+    Raises
+    ------
+    CamvalError
+        A zoom with no focal length asked for.
+    """
+    lo, hi = prof.focal_range_mm
+    if focal_mm is None:
+        if hi - lo > 1e-6:
+            raise CamvalError(
+                f"{prof.model} is a zoom ({lo:g}-{hi:g} mm): pass --focal with the focal length"
+            )
+        focal_mm = lo
+    return focal_mm
+
+
+def _vignetting_settings(
+    prof: LensfunProfile, focal_mm: float, f_number: float | None, distance_m: float | None
+) -> list[tuple[float, float]]:
+    """Return the (f-number, distance) settings to compare the falloff at.
+
+    The profile's own at ``focal_mm``, restricted to ``f_number`` and ``distance_m``
+    where given (a setting the profile lacks is asked of it as given: lensfun
+    interpolates).
+    """
+    settings = sorted(
+        {(n, d) for fo, n, d in prof.vignetting_settings if abs(fo - focal_mm) < 1e-6}
+    )
+    if f_number is not None:
+        settings = [s for s in settings if abs(s[0] - f_number) < 1e-3] or [
+            (f_number, distance_m or 1e4)
+        ]
+    if distance_m is not None:
+        settings = [s for s in settings if abs(s[1] - distance_m) < 1e-3 * max(1, distance_m)] or [
+            (s[0], distance_m) for s in settings
+        ]
+    return settings
+
+
+def _comparisons(
+    dist: dict[str, Any], vig: list[dict[str, Any]], tca: dict | None, tol: dict[str, float]
+) -> list[Any]:
+    """Return the verdicts of the distortion, falloff and colour comparisons, in that order."""
+    from camval.validate.run import Comparison
+
+    comps = [
+        Comparison(
+            "lensfun_distortion_max",
+            dist["max_difference_mm"],
+            tol["lensfun_distortion_max_mm"],
+            "mm",
+            dist["max_difference_mm"] <= tol["lensfun_distortion_max_mm"],
+            f"{dist['model']} after a focal scale of {dist['focal_scale']:.5f}; the "
+            f"prescription's distortion reaches {dist['max_prescription_pct']:+.2f} %"
+            + (f"; {dist['note']}" if dist["note"] else ""),
+        ),
+        Comparison(
+            "lensfun_distortion_rms",
+            dist["rms_difference_mm"],
+            tol["lensfun_distortion_rms_mm"],
+            "mm",
+            dist["rms_difference_mm"] <= tol["lensfun_distortion_rms_mm"],
+            "",
+        ),
+    ]
+    for v in vig:
+        if "error" in v:
+            continue
+        comps.append(
+            Comparison(
+                f"lensfun_vignetting_f{v['f_number']:g}_{v['distance_m']:g}m",
+                v["max_difference"],
+                tol["lensfun_vignetting_max"],
+                "",
+                v["max_difference"] <= tol["lensfun_vignetting_max"],
+                "lensfun's falloff against traced relative illumination (a camera adds its "
+                "sensor's angular response)",
+            )
+        )
+    if tca is not None:
+        worst = max(tca["red"]["max_difference_mm"], tca["blue"]["max_difference_mm"])
+        comps.append(
+            Comparison(
+                "lensfun_tca_max",
+                worst,
+                tol["lensfun_tca_max_mm"],
+                "mm",
+                worst <= tol["lensfun_tca_max_mm"],
+                f"{tca['model']}; red vs C line, blue vs F line (bands, not lines)",
+            )
+        )
+    return comps

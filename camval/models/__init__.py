@@ -17,8 +17,8 @@ from camval.models.base import CameraRays, LensModel, disk_sample
 from camval.models.geometric import GeometricModel, geometric_model
 from camval.models.mapped import MappedModel, mapped_model
 from camval.models.spectral import SpectralModel, spectral_model
-from camval.optics.paraxial import paraxial_analysis
 from camval.optics.prescription import Prescription
+from camval.trace.system import OpticalSystem, system_of
 
 __all__ = [
     "LADDER",
@@ -58,7 +58,7 @@ LADDER: tuple[str, ...] = (
 
 def make_model(
     kind: ModelName,
-    p: Prescription,
+    lens: Prescription | OpticalSystem,
     *,
     focus_mm: float | None = None,
     f_number: float | None = None,
@@ -66,26 +66,29 @@ def make_model(
     max_film_radius_mm: float = 25.0,
     fresnel: bool = False,
 ) -> LensModel:
-    """Build the lens model ``kind`` of a prescription at a focus and f-number.
+    """Build the lens model ``kind`` of a lens at a focus and f-number.
 
-    ``fresnel`` makes the geometric model weight each ray by its own Fresnel
+    ``lens`` is a prescription (the settings left out are its file's defaults) or
+    an :class:`camval.trace.system.OpticalSystem` (it keeps its own setting where
+    ``focus_mm``, ``f_number`` or ``wavelength_nm`` is None). ``fresnel`` makes the geometric model weight each ray by its own Fresnel
     transmittance (the approximate models take a transmittance in the exposure).
     """
-    par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number, wavelength_nm=wavelength_nm)
+    system = system_of(lens, focus_mm=focus_mm, f_number=f_number, wavelength_nm=wavelength_nm)
+    par = system.paraxial
     if kind == "pinhole":
         return pinhole_model(par)
     if kind == "pinhole_dof":
         return pinhole_dof_model(par)
     if kind == "mapped":
-        return mapped_model(p, par, max_film_radius_mm=max_film_radius_mm)
+        return mapped_model(system, max_film_radius_mm=max_film_radius_mm)
     if kind == "spectral":
-        return spectral_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
+        return spectral_model(system, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
     if kind == "thin":
         return thin_lens_model(par)
     if kind == "thick":
         return thick_lens_model(par)
     if kind == "geometric":
-        return geometric_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
+        return geometric_model(system, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
     from camval.errors import CamvalError
 
     raise CamvalError(f"unknown lens model {kind!r}; use one of {', '.join(LADDER)}")

@@ -52,6 +52,7 @@ import numpy as np
 
 from camval.calibrate.opencv import CameraIntrinsics
 from camval.errors import CamvalError
+from camval.fileio import file_path_problem
 from camval.models.camera_fit import FittedCameraModel
 
 __all__ = [
@@ -197,13 +198,10 @@ def _num(v: float) -> str:
 
 def _atomic_write(path: Path, writer: Callable[[Path], None], suffix: str) -> None:
     """Write through a temporary file in the same folder, then rename over ``path``."""
+    problem = file_path_problem(path)
+    if problem is not None:
+        raise CameraExportError(problem)
     parent = path.parent if str(path.parent) else Path(".")
-    if parent.exists() and not parent.is_dir():
-        raise CameraExportError(f"{path}: {parent} is a file, not a folder")
-    if not parent.is_dir():
-        raise CameraExportError(f"{path}: the folder {parent} does not exist")
-    if path.is_dir():
-        raise CameraExportError(f"{path}: is a folder")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=parent)
     except OSError as exc:

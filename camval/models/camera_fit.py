@@ -35,11 +35,12 @@ from typing import Any
 
 import numpy as np
 
-from camval.calibrate.opencv import project_points
 from camval.errors import CamvalError
+from camval.models.camera_mapping import PINHOLE_FAMILIES, mapping_problems, project_rays
 from camval.optics.prescription import Prescription
 from camval.sensor.spec import SensorModel
 from camval.trace.mapping import LensTruth
+from camval.trace.system import OpticalSystem, system_of
 
 __all__ = [
     "MODEL_FAMILIES",
@@ -80,7 +81,7 @@ _WARM_START = {
     "rational8": "pinhole5",
     "thinprism12": "rational8",
 }
-_PINHOLE = ("pinhole5", "rational8", "thinprism12")
+_PINHOLE = PINHOLE_FAMILIES
 _BIG_PX = 1e4  # residual standing in for a ray a trial model cannot image
 
 
@@ -266,142 +267,6 @@ def sample_pixels(image_size: tuple[int, int], columns: int = 41) -> np.ndarray:
     return np.stack([gu.ravel(), gv.ravel()], axis=-1)
 
 
-def mapping_problems(
-    camera_model: str,
-    K: np.ndarray,
-    dist: np.ndarray,
-    xi: float | None,
-    max_field_rad: float,
-    *,
-    lines: Sequence[tuple[float, float]] | None = None,
-    rays: np.ndarray | None = None,
-    samples: int = 801,
-) -> tuple[bool, tuple[str, ...]]:
-    """Check that a model's mapping is monotonic and does not fold inside the image.
-
-    Parameters
-    ----------
-    camera_model : str
-        OpenCV family (``pinhole5``, ``rational8``, ``thinprism12``, ``fisheye``,
-        ``omnidir``).
-    K : ndarray of shape (3, 3)
-    dist : ndarray of shape (D,)
-    xi : float or None
-    max_field_rad : float
-        Widest field the image holds (at its corners), rad.
-    lines : sequence of (azimuth_rad, field_rad), optional
-        Radial lines checked for a growing radius: azimuth from +x toward +y, and
-        the widest field of the image along it. Default: +x, +y and 45°, each out to
-        ``max_field_rad``.
-    rays : ndarray of shape (N, 3), optional
-        Rays the image holds, where the 2-D map must keep its orientation (positive
-        Jacobian). Default: a grid over the disc of ``max_field_rad``.
-    samples : int
-        Field angles per line.
-
-    Returns
-    -------
-    monotonic : bool
-        The image radius grows strictly with field along every line, the 2-D map
-        keeps its orientation and, for a rational model, the denominator has no
-        root inside the image.
-    problems : tuple of str
-    """
-    problems: list[str] = []
-    dist = np.asarray(dist, dtype=float)
-    if camera_model in _PINHOLE and max_field_rad >= math.pi / 2:
-        return False, ("a pinhole model cannot image rays at or beyond 90°",)
-    if camera_model in _PINHOLE and len(dist) >= 8:
-        # denominator 1 + k4 r^2 + k5 r^4 + k6 r^6 in s = r_u^2, out to the corner's field
-        k4, k5, k6 = dist[5:8]
-        s_max = math.tan(max_field_rad) ** 2
-        roots = np.roots([k6, k5, k4, 1.0]) if np.any([k4, k5, k6]) else np.array([])
-        real = [float(r.real) for r in roots if abs(r.imag) < 1e-12 and 0.0 <= r.real <= s_max]
-        for s in sorted(real):
-            problems.append(
-                f"rational denominator 1 + k4 r² + k5 r⁴ + k6 r⁶ vanishes at r_u = {math.sqrt(s):.4g} "
-                f"(field {math.degrees(math.atan(math.sqrt(s))):.2f}°) inside the image: a pole"
-            )
-    if lines is None:
-        lines = [(phi, max_field_rad) for phi in (0.0, math.pi / 2, math.pi / 4)]
-    cx, cy = float(K[0, 2]), float(K[1, 2])
-    turns: dict[str, list[str]] = {}  # where the radius stops growing -> azimuths
-    for phi, top in lines:
-        theta = np.linspace(0.0, top, samples)[1:]
-        line = np.stack(
-            [np.sin(theta) * math.cos(phi), np.sin(theta) * math.sin(phi), np.cos(theta)], axis=-1
-        )
-        uv = _project(camera_model, line, K, dist, xi)
-        r = np.hypot(uv[:, 0] - cx, uv[:, 1] - cy)
-        bad = ~np.isfinite(r) | (np.diff(np.concatenate([[0.0], r])) <= 0)
-        if bad.any():
-            i = int(np.argmax(bad))
-            at = f"field {math.degrees(theta[i]):.2f}° (r = {r[i]:.1f} px)"
-            turns.setdefault(at, []).append(f"{math.degrees(phi):.0f}°")
-    for at, azimuths in turns.items():
-        problems.append(
-            f"radial map not monotonic (along {', '.join(azimuths)}): dr/dθ <= 0 at {at}, "
-            f"inside the image"
-        )
-    # the 2-D map must keep its orientation: Jacobian against equidistant coordinates
-    if rays is None:
-        g = np.linspace(-max_field_rad, max_field_rad, 41)
-        a, b = np.meshgrid(g, g)
-        keep = np.hypot(a, b) <= max_field_rad
-        a, b = a[keep], b[keep]
-    else:
-        rr = np.asarray(rays, dtype=float).reshape(-1, 3)
-        th = np.arccos(np.clip(rr[:, 2] / np.linalg.norm(rr, axis=-1), -1.0, 1.0))
-        az = np.arctan2(rr[:, 1], rr[:, 0])
-        a, b = th * np.cos(az), th * np.sin(az)
-    eps = 1e-6
-    d_u = _project_equidistant(camera_model, a + eps, b, K, dist, xi) - _project_equidistant(
-        camera_model, a - eps, b, K, dist, xi
-    )
-    d_v = _project_equidistant(camera_model, a, b + eps, K, dist, xi) - _project_equidistant(
-        camera_model, a, b - eps, K, dist, xi
-    )
-    det = d_u[:, 0] * d_v[:, 1] - d_u[:, 1] * d_v[:, 0]
-    folded = ~(det > 0)
-    if folded.any():
-        problems.append(
-            f"the 2-D map folds (Jacobian <= 0) at {int(folded.sum())} of {len(det)} samples "
-            f"inside the image: not invertible"
-        )
-    return (not problems), tuple(problems)
-
-
-def _project_equidistant(
-    camera_model: str,
-    a: np.ndarray,
-    b: np.ndarray,
-    K: np.ndarray,
-    dist: np.ndarray,
-    xi: float | None,
-) -> np.ndarray:
-    """Pixels (N, 2) of rays given by equidistant coordinates θ (cos φ, sin φ), rad."""
-    theta = np.hypot(a, b)
-    c = np.where(theta > 0, a / np.where(theta > 0, theta, 1.0), 1.0)
-    s = np.where(theta > 0, b / np.where(theta > 0, theta, 1.0), 0.0)
-    st = np.sin(theta)
-    rays = np.stack([st * c, st * s, np.cos(theta)], axis=-1)
-    return _project(camera_model, rays, K, dist, xi)
-
-
-def _project(
-    camera_model: str, rays: np.ndarray, K: np.ndarray, dist: np.ndarray, xi: float | None
-) -> np.ndarray:
-    """Pixels (N, 2) of camera-frame rays (N, 3); NaN where the model cannot image one."""
-    pts = np.ascontiguousarray(rays, dtype=np.float64)
-    behind = pts[:, 2] <= 1e-9
-    if camera_model == "omnidir":
-        behind = np.zeros(len(pts), bool)
-    pts = np.where(behind[:, None], np.array([0.0, 0.0, 1.0]), pts)
-    out = project_points(camera_model, pts, np.zeros(3), np.zeros(3), K, dist, xi)
-    out[behind] = np.nan
-    return out
-
-
 @dataclass(frozen=True)
 class _Samples:
     uv: np.ndarray  # (N, 2) pixels, repeated per distance
@@ -414,7 +279,7 @@ class _Samples:
 
 
 def fit_camera_models(
-    lens: str | Path | Prescription,
+    lens: str | Path | Prescription | OpticalSystem,
     sensor: SensorModel,
     *,
     distances_mm: Sequence[float] | None = None,
@@ -428,8 +293,9 @@ def fit_camera_models(
 
     Parameters
     ----------
-    lens : str, Path or Prescription
-        Shipped lens name, lens file, or a loaded prescription.
+    lens : str, Path, Prescription or OpticalSystem
+        Shipped lens name, lens file, a loaded prescription, or a lens at its
+        setting (kept where ``focus_mm`` or ``f_number`` is None).
     sensor : SensorModel
         Size (px) and pixel pitch; the principal point is its centre.
     distances_mm : sequence of float, optional
@@ -458,87 +324,31 @@ def fit_camera_models(
         A distance <= 0, a tolerance <= 0, an unknown family, or a lens that images
         too little of the sensor.
     """
-    from camval.optics import load_lens, paraxial_analysis
-    from camval.trace.analysis import reachable_field_rad
+    from camval.optics import load_lens
     from camval.trace.mapping import lens_truth
-    from camval.trace.tracer import lens_geometry
 
     start = time.perf_counter()
-    if not (tolerance_px > 0 and math.isfinite(tolerance_px)):
-        raise CameraFitError(f"tolerance must be > 0 px, got {tolerance_px}")
-    names = list(MODEL_FAMILIES) if models is None else list(models)
-    unknown = [n for n in names if n not in MODEL_FAMILIES]
-    if unknown:
-        raise CameraFitError(
-            f"unknown camera model {unknown[0]!r}; use one of {', '.join(MODEL_FAMILIES)}"
-        )
-    dists = () if distances_mm is None else tuple(float(d) for d in distances_mm)
-    for d in dists:
-        if not d > 0:
-            raise CameraFitError(f"object distance must be > 0 mm (or inf), got {d:g}")
-    p = lens if isinstance(lens, Prescription) else load_lens(lens)
-    par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number)
-    limit = reachable_field_rad(par, lens_geometry(p, par))
+    names, dists = _fit_request(tolerance_px, models, distances_mm)
+    if not isinstance(lens, (Prescription, OpticalSystem)):
+        lens = load_lens(lens)
+    system = system_of(lens, focus_mm=focus_mm, f_number=f_number)
     # 481 fields: the truth's linear interpolation stays below 0.002 px on a 50 mm lens
     truths = (
-        [lens_truth(p, par, sensor, samples=481, reachable_rad=limit)]
+        [lens_truth(system, sensor, samples=481)]
         if not dists
-        else [
-            lens_truth(p, par, sensor, samples=481, object_distance_mm=d, reachable_rad=limit)
-            for d in dists
-        ]
+        else [lens_truth(system, sensor, samples=481, object_distance_mm=d) for d in dists]
     )
-    s = _samples(truths, sensor, columns, p.name)
+    s = _samples(truths, sensor, columns, system.name)
     nc = _non_centrality_px(truths, s.max_field_rad) if len(truths) > 1 else None
     f0 = truths[0].f_eq_px
-    pp = sensor.principal_point_px
     fitted: dict[str, FittedCameraModel] = {}
     solutions: dict[str, np.ndarray] = {}
     for name in [n for n in MODEL_FAMILIES if n in names or _needed_for(n, names)]:
-        t0 = time.perf_counter()
-        family, free, _ = MODEL_FAMILIES[name]
-        if family in _PINHOLE and s.max_field_rad >= math.pi / 2 - 1e-9:
-            why = (
-                f"unusable: the field reaches {math.degrees(s.max_field_rad):.1f}° inside the "
-                f"image; a pinhole model cannot image rays at or beyond 90°"
-            )
-            fitted[name] = _unusable(name, why, time.perf_counter() - t0)
-            continue
-        if family == "fisheye" and s.max_field_rad >= math.pi / 2 - 1e-9:
-            why = (
-                f"unusable: the field reaches {math.degrees(s.max_field_rad):.1f}°; OpenCV's "
-                f"fisheye projectPoints divides by z and cannot image rays at or beyond 90°"
-            )
-            fitted[name] = _unusable(name, why, time.perf_counter() - t0)
-            continue
-        x0 = _initial(name, f0, solutions)
-        x = _fit(name, x0, s, pp)
-        solutions[name] = x
-        K, dist, xi = _unpack(name, x, pp)
-        err = np.linalg.norm(_project(family, s.rays, K, dist, xi) - s.uv, axis=-1)
-        err = np.where(np.isfinite(err), err, np.inf)
-        mono, probs = mapping_problems(
-            family, K, dist, xi, s.max_field_rad, lines=s.lines, rays=s.rays
-        )
-        fitted[name] = FittedCameraModel(
-            name=name,
-            camera_model=family,
-            parameter_count=1 + len(free) + (1 if name == "omnidir" else 0),
-            K=K,
-            dist=dist,
-            xi=xi,
-            usable=True,
-            max_residual_px=float(err.max()),
-            rms_residual_px=float(np.sqrt(np.mean(err**2))),
-            residual_at_corner_px=float(err[s.rim].max()),
-            monotonic=mono,
-            problems=probs,
-            fit_seconds=time.perf_counter() - t0,
-        )
+        fitted[name] = _fit_family(name, s, f0, sensor.principal_point_px, solutions)
     table_models = tuple(fitted[n] for n in MODEL_FAMILIES if n in names)
     rec, why = _recommend(table_models, tolerance_px, nc)
     return CameraModelTable(
-        lens_name=p.name,
+        lens_name=system.name,
         image_size=(sensor.width_px, sensor.height_px),
         pixel_pitch_um=sensor.pixel_pitch_um,
         distances_mm=dists,
@@ -551,6 +361,71 @@ def fit_camera_models(
         samples=s.per_distance,
         covered_fraction=s.covered_fraction,
         seconds=time.perf_counter() - start,
+    )
+
+
+def _fit_request(
+    tolerance_px: float, models: Sequence[str] | None, distances_mm: Sequence[float] | None
+) -> tuple[list[str], tuple[float, ...]]:
+    """Check what :func:`fit_camera_models` was asked; return the families and the distances."""
+    if not (tolerance_px > 0 and math.isfinite(tolerance_px)):
+        raise CameraFitError(f"tolerance must be > 0 px, got {tolerance_px}")
+    names = list(MODEL_FAMILIES) if models is None else list(models)
+    unknown = [n for n in names if n not in MODEL_FAMILIES]
+    if unknown:
+        raise CameraFitError(
+            f"unknown camera model {unknown[0]!r}; use one of {', '.join(MODEL_FAMILIES)}"
+        )
+    dists = () if distances_mm is None else tuple(float(d) for d in distances_mm)
+    for d in dists:
+        if not d > 0:
+            raise CameraFitError(f"object distance must be > 0 mm (or inf), got {d:g}")
+    return names, dists
+
+
+def _fit_family(
+    name: str,
+    s: _Samples,
+    f0_px: float,
+    pp: tuple[float, float],
+    solutions: dict[str, np.ndarray],
+) -> FittedCameraModel:
+    """Fit one family to the samples (warm-started from ``solutions``, which it joins)."""
+    t0 = time.perf_counter()
+    family, free, _ = MODEL_FAMILIES[name]
+    if family in _PINHOLE and s.max_field_rad >= math.pi / 2 - 1e-9:
+        why = (
+            f"unusable: the field reaches {math.degrees(s.max_field_rad):.1f}° inside the "
+            f"image; a pinhole model cannot image rays at or beyond 90°"
+        )
+        return _unusable(name, why, time.perf_counter() - t0)
+    if family == "fisheye" and s.max_field_rad >= math.pi / 2 - 1e-9:
+        why = (
+            f"unusable: the field reaches {math.degrees(s.max_field_rad):.1f}°; OpenCV's "
+            f"fisheye projectPoints divides by z and cannot image rays at or beyond 90°"
+        )
+        return _unusable(name, why, time.perf_counter() - t0)
+    x0 = _initial(name, f0_px, solutions)
+    x = _fit(name, x0, s, pp)
+    solutions[name] = x
+    K, dist, xi = _unpack(name, x, pp)
+    err = np.linalg.norm(project_rays(family, s.rays, K, dist, xi) - s.uv, axis=-1)
+    err = np.where(np.isfinite(err), err, np.inf)
+    mono, probs = mapping_problems(family, K, dist, xi, s.max_field_rad, lines=s.lines, rays=s.rays)
+    return FittedCameraModel(
+        name=name,
+        camera_model=family,
+        parameter_count=1 + len(free) + (1 if name == "omnidir" else 0),
+        K=K,
+        dist=dist,
+        xi=xi,
+        usable=True,
+        max_residual_px=float(err.max()),
+        rms_residual_px=float(np.sqrt(np.mean(err**2))),
+        residual_at_corner_px=float(err[s.rim].max()),
+        monotonic=mono,
+        problems=probs,
+        fit_seconds=time.perf_counter() - t0,
     )
 
 
@@ -657,7 +532,7 @@ def _fit(name: str, x0: np.ndarray, s: _Samples, pp: tuple[float, float]) -> np.
 
     def resid(x: np.ndarray) -> np.ndarray:
         K, dist, xi = _unpack(name, x, pp)
-        d = _project(family, s.rays, K, dist, xi) - s.uv
+        d = project_rays(family, s.rays, K, dist, xi) - s.uv
         return np.where(np.isfinite(d), d, _BIG_PX).ravel()
 
     fun: Callable[[np.ndarray], np.ndarray] = resid

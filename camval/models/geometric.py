@@ -20,9 +20,9 @@ import numpy as np
 from camval.backend import broadcast_inputs, get_ops
 from camval.models.base import CameraRays
 from camval.optics.paraxial import ParaxialData
-from camval.optics.prescription import Prescription
 from camval.trace.pupil import exit_pupil_bounds, rear_plane_rays, rear_plane_weight
-from camval.trace.tracer import LensGeometry, lens_geometry
+from camval.trace.system import OpticalSystem
+from camval.trace.tracer import LensGeometry
 
 __all__ = ["GeometricModel", "geometric_model"]
 
@@ -118,8 +118,7 @@ class GeometricModel:
 
 
 def geometric_model(
-    p: Prescription,
-    par: ParaxialData,
+    system: OpticalSystem,
     *,
     max_film_radius_mm: float,
     table_radii: int = 64,
@@ -127,7 +126,7 @@ def geometric_model(
     fused: bool | None = None,
     fresnel: bool = False,
 ) -> GeometricModel:
-    """Geometric model at the focus and f-number of ``par``.
+    """Geometric model of a lens at its focus and f-number.
 
     Parameters
     ----------
@@ -143,7 +142,7 @@ def geometric_model(
     from camval.trace.fused import fused_available
 
     use_fused = fused_available() if fused is None else fused
-    g = lens_geometry(p, par)
+    g, par = system.geometry, system.paraxial
     radii = np.linspace(0.0, max_film_radius_mm, table_radii)
     bounds = exit_pupil_bounds(g, par, radii, grid=grid)
     return GeometricModel(

@@ -20,8 +20,8 @@ import numpy as np
 
 from camval.backend import broadcast_inputs
 from camval.models.base import CameraRays
-from camval.optics.paraxial import ParaxialData
-from camval.optics.prescription import Prescription
+from camval.trace.analysis import distortion_curve, relative_illumination
+from camval.trace.system import OpticalSystem
 
 __all__ = ["MappedModel", "mapped_model"]
 
@@ -88,9 +88,9 @@ class MappedModel:
 
 
 def mapped_model(
-    p: Prescription, par: ParaxialData, *, max_film_radius_mm: float, table_radii: int = 257
+    system: OpticalSystem, *, max_film_radius_mm: float, table_radii: int = 257
 ) -> MappedModel:
-    """Trace the distortion and relative-illumination tables at the focus and f-number of ``par``.
+    """Trace the distortion and relative-illumination tables of a lens at its focus and f-number.
 
     Parameters
     ----------
@@ -99,19 +99,9 @@ def mapped_model(
     table_radii : int
         Film radii in the tables (evenly spaced from 0).
     """
-    from camval.trace.analysis import (
-        distortion_curve,
-        reachable_field_rad,
-        relative_illumination,
-    )
-    from camval.trace.tracer import lens_geometry
-
-    g = lens_geometry(p, par)
-    limit = reachable_field_rad(par, g)
-    fields = np.linspace(0.0, math.degrees(limit) * 0.9999, 513)
-    c = distortion_curve(
-        p, field_deg=fields, focus_mm=par.focus_mm, wavelength_nm=par.wavelength_nm
-    )
+    par = system.paraxial
+    fields = np.linspace(0.0, math.degrees(system.reachable_field_rad) * 0.9999, 513)
+    c = distortion_curve(system, field_deg=fields)
     h = np.abs(c.image_height_mm)
     ok = np.isfinite(h)
     rising = np.concatenate([[True], np.diff(np.where(ok, h, -1.0)) > 0]) & ok
@@ -120,15 +110,7 @@ def mapped_model(
     radii = np.linspace(0.0, max_film_radius_mm, table_radii)
     theta = np.where(radii <= h[-1], np.interp(radii, h, th), np.nan)
     reach = float(min(max_film_radius_mm, h[-1]))
-    ri = relative_illumination(
-        p,
-        heights=65,
-        max_height_mm=reach,
-        f_number=par.f_number,
-        focus_mm=par.focus_mm,
-        samples=128,
-        seed=0,
-    )
+    ri = relative_illumination(system, heights=65, max_height_mm=reach, samples=128, seed=0)
     weight = np.interp(radii, ri.image_height_mm, ri.irradiance_per_radiance_sr)
     weight = np.where(np.isfinite(theta), weight, 0.0)
     return MappedModel(

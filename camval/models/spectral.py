@@ -21,8 +21,8 @@ import numpy as np
 
 from camval.models.base import CameraRays
 from camval.models.geometric import GeometricModel, geometric_model
-from camval.optics.paraxial import ParaxialData, paraxial_analysis
-from camval.optics.prescription import Prescription
+from camval.optics.paraxial import ParaxialData
+from camval.trace.system import OpticalSystem, from_paraxial
 
 __all__ = ["DEFAULT_WAVELENGTHS_NM", "SpectralModel", "photopic_weight", "spectral_model"]
 
@@ -92,17 +92,16 @@ class SpectralModel:
 
 
 def spectral_model(
-    p: Prescription,
-    par: ParaxialData,
+    system: OpticalSystem,
     *,
     max_film_radius_mm: float,
     wavelengths_nm: tuple[float, ...] = DEFAULT_WAVELENGTHS_NM,
     fresnel: bool = False,
     reference: GeometricModel | None = None,
 ) -> SpectralModel:
-    """Build geometric models at each node, focused (image plane) as ``par``.
+    """Build geometric models at each node, focused (image plane) as ``system``.
 
-    ``reference``: the geometric model at ``par`` when the caller has built it
+    ``reference``: the geometric model of ``system`` when the caller has built it
     already (its bounds table is not traced again).
     """
     lam = np.asarray(wavelengths_nm, dtype=float)
@@ -110,27 +109,27 @@ def spectral_model(
         raise ValueError(f"wavelengths must be positive nm, got {wavelengths_nm!r}")
     w = photopic_weight(lam)
     w = w / w.sum()
+    p, par = system.prescription, system.paraxial
     members = []
     full_stop_mm = p.surfaces[p.stop_index].semi_diameter_mm
     for node in lam:
         # the same stop opening (the f-number follows the wavelength's EFL and pupil)
         # and the same image plane (the camera is focused once) at every wavelength
-        open_k = paraxial_analysis(p, wavelength_nm=float(node))
-        par_k = paraxial_analysis(
-            p,
+        open_k = system.at(f_number=None, focus_mm=None, wavelength_nm=float(node)).paraxial
+        par_k = system.at(
             focus_mm=None if math.isinf(par.focus_mm) else par.focus_mm,
             f_number=max(
                 open_k.f_number_wide_open,
                 open_k.f_number_wide_open * full_stop_mm / par.stop_semi_diameter_mm,
             ),
             wavelength_nm=float(node),
-        )
-        par_k = _with_image_plane(par_k, par)
+        ).paraxial
+        member = from_paraxial(p, _with_image_plane(par_k, par))
         members.append(
-            geometric_model(p, par_k, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
+            geometric_model(member, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
         )
     if reference is None:
-        reference = geometric_model(p, par, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
+        reference = geometric_model(system, max_film_radius_mm=max_film_radius_mm, fresnel=fresnel)
     return SpectralModel(
         "spectral",
         par.image_plane_z_mm,

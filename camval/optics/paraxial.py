@@ -277,6 +277,304 @@ def unit_focus_image_distance_mm(efl_mm: float, span_mm: float) -> float:
     return 2.0 * efl_mm / (1.0 + math.sqrt(max(1.0 - ratio, 0.0)))
 
 
+@dataclass(frozen=True, eq=False)
+class _BaseRays:
+    """The base rays ``a`` (y = 1, u = 0) and ``b`` (y = 0, u = 1) in float64.
+
+    Attributes
+    ----------
+    ya, yb : ndarray of shape (N,)
+        Heights of ``a`` and ``b`` at each vertex, mm.
+    ua, ub : ndarray of shape (N,)
+        Slopes of ``a`` and ``b`` after each surface.
+    n_object : numpy scalar
+        Index after the first surface, in the trace's precision.
+    last : int
+        0-based index of the last surface.
+    """
+
+    ya: np.ndarray
+    yb: np.ndarray
+    ua: np.ndarray
+    ub: np.ndarray
+    n_object: np.floating
+    last: int
+
+
+@dataclass(frozen=True)
+class _Cardinal:
+    """Focal lengths and principal planes (positions from the first vertex, mm)."""
+
+    efl_mm: float
+    bfl_mm: float
+    ffl_mm: float
+    front_principal_z_mm: float
+    rear_principal_z_mm: float
+    lens_length_mm: float
+
+
+@dataclass(frozen=True, eq=False)
+class _Pupils:
+    """Stop setting, pupils and the unit-slope chief ray.
+
+    Attributes
+    ----------
+    entrance_z_mm, entrance_diameter_mm : float
+        Entrance pupil from the first vertex, and its diameter at the setting.
+    exit_z_mm, exit_diameter_mm : float
+        Exit pupil from the last vertex (``inf`` when the chief ray leaves parallel).
+    magnification : float
+        ``D_exit / D_entrance``.
+    stop_semi_diameter_mm : float
+        Stop radius at the setting.
+    f_number, f_number_wide_open : float
+        ``EFL / D_entrance`` at the setting and wide open.
+    yc, uc : ndarray of shape (N,)
+        Chief ray (object-space slope 1 through the entrance pupil centre).
+    """
+
+    entrance_z_mm: float
+    entrance_diameter_mm: float
+    exit_z_mm: float
+    exit_diameter_mm: float
+    magnification: float
+    stop_semi_diameter_mm: float
+    f_number: float
+    f_number_wide_open: float
+    yc: np.ndarray
+    uc: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Conjugates:
+    """Object and image conjugates of unit focusing (``a`` is ``inf`` at infinity).
+
+    Attributes
+    ----------
+    object_mm : float
+        Front principal plane to the object, ``a``.
+    image_mm : float
+        Rear principal plane to the image, ``b``.
+    magnification : float
+        ``-b / a`` (0 at infinity).
+    image_z_mm : float
+        Image plane from the first vertex.
+    film_distance_mm : float
+        Image plane from the last vertex.
+    """
+
+    object_mm: float
+    image_mm: float
+    magnification: float
+    image_z_mm: float
+    film_distance_mm: float
+
+
+def _settings(
+    p: Prescription,
+    wavelength_nm: float | None,
+    focus_mm: float | None,
+    f_number: float | None,
+) -> tuple[float, float, float | None]:
+    """Return the wavelength, focus and f-number asked for, the lens file's by default.
+
+    Raises
+    ------
+    FocusError
+        A wavelength or focus distance that is not positive.
+    """
+    lam = p.reference_wavelength_nm if wavelength_nm is None else float(wavelength_nm)
+    focus = p.focus_mm if focus_mm is None else float(focus_mm)
+    setting = p.f_number if f_number is None else f_number
+    if not lam > 0:
+        raise FocusError(f"wavelength must be > 0 nm, got {lam}")
+    if not focus > 0:
+        raise FocusError(f"focus distance must be > 0 mm (or inf), got {focus}")
+    return lam, focus, setting
+
+
+def _base_rays(p: Prescription, lam: float, dtype: np.dtype | type) -> _BaseRays:
+    """Trace the base rays ``a`` and ``b`` at ``lam`` nm in ``dtype``; return them in float64."""
+    rays = trace_paraxial(
+        p, np.array([1.0, 0.0]), np.array([0.0, 1.0]), wavelength_nm=lam, dtype=dtype
+    )
+    f64 = np.float64
+    ya, yb = rays.y_mm[:, 0].astype(f64), rays.y_mm[:, 1].astype(f64)
+    ua, ub = rays.u_after[:, 0].astype(f64), rays.u_after[:, 1].astype(f64)
+    return _BaseRays(ya, yb, ua, ub, rays.n_after[0], len(p.surfaces) - 1)
+
+
+def _cardinal_points(
+    p: Prescription, rays: _BaseRays, lam: float, dtype: np.dtype | type
+) -> _Cardinal:
+    """Return the focal lengths and principal planes from the base ray ``a``.
+
+    The front focal point comes from the lens turned around.
+
+    Raises
+    ------
+    FocusError
+        The lens has no positive power.
+    """
+    ya, ua, last = rays.ya, rays.ua, rays.last
+    if ua[last] >= 0:
+        raise FocusError(
+            f"{p.name}: the lens has no positive power at {lam:g} nm "
+            f"(exit slope {ua[last]:.3g} for a unit-height parallel ray); it forms no real image"
+        )
+    efl = -1.0 / ua[last]
+    bfl = -ya[last] / ua[last]
+    length = p.lens_length_mm
+
+    # Front focal point from the lens turned around
+    rev = trace_paraxial(
+        p.reversed(), np.array([1.0]), np.array([0.0]), wavelength_nm=lam, dtype=dtype
+    )
+    ffl = float(-rev.y_mm[-1, 0] / rev.u_after[-1, 0])
+    z_front_focal = -ffl
+    z_front_principal = z_front_focal + efl
+    z_rear_focal = length + bfl
+    z_rear_principal = z_rear_focal - efl
+    return _Cardinal(efl, bfl, ffl, z_front_principal, z_rear_principal, length)
+
+
+def _stop_semi_diameter(
+    p: Prescription, setting: float | None, efl: float, n_wide: float, ya_stop: float
+) -> float:
+    """Return the stop radius, mm, that gives the f-number ``setting`` at infinity.
+
+    ``None`` is wide open; an f-number slower than the stop allows narrows it, one
+    within :data:`MARKED_F_NUMBER_SLACK` below wide open means wide open.
+
+    Raises
+    ------
+    FocusError
+        An f-number that is not positive or is faster than wide open.
+    """
+    stop_max = p.surfaces[p.stop_index].semi_diameter_mm
+    if setting is None:
+        return stop_max
+    if not setting > 0:
+        raise FocusError(f"f-number must be > 0, got {setting}")
+    # a marked f-number within MARKED_F_NUMBER_SLACK below the wide-open value is
+    # wide open: the marked series rounds powers of sqrt 2 (f/2.8 is 2.83)
+    if setting < n_wide * (1 - MARKED_F_NUMBER_SLACK):
+        raise FocusError(
+            f"{p.name}: f/{setting:g} is faster than the lens's wide-open "
+            f"f/{n_wide:.4g} (stop diameter {2 * stop_max:g} mm); choose f/{n_wide:.3g} or slower"
+        )
+    return min(stop_max, efl / max(setting, n_wide) / 2.0 * abs(ya_stop))
+
+
+def _pupils(p: Prescription, rays: _BaseRays, efl: float, setting: float | None) -> _Pupils:
+    """Find the stop's images, the stop setting of ``setting`` and the chief ray.
+
+    Raises
+    ------
+    FocusError
+        The stop is imaged to infinity, or the f-number cannot be set.
+    """
+    ya, yb, ua, ub, last = rays.ya, rays.yb, rays.ua, rays.ub, rays.last
+    s = p.stop_index
+    # Entrance pupil: the chief ray `b - (yb_s / ya_s) a` crosses the axis at the stop
+    if ya[s] == 0:
+        raise FocusError(f"{p.name}: the stop is imaged to infinity in object space")
+    k_chief = yb[s] / ya[s]
+    z_ep = k_chief
+    stop_max = p.surfaces[s].semi_diameter_mm
+    epd_wide = 2.0 * stop_max / abs(ya[s])
+    n_wide = efl / epd_wide
+    stop_semi = _stop_semi_diameter(p, setting, efl, n_wide, ya[s])
+    epd = 2.0 * stop_semi / abs(ya[s])
+    n_inf = efl / epd
+
+    # Chief ray (object-space slope 1 through the entrance pupil centre)
+    yc = yb - k_chief * ya
+    uc = ub - k_chief * ua
+    if uc[last] == 0:
+        z_xp, xpd = math.inf, math.inf
+    else:
+        z_xp = -yc[last] / uc[last]
+        h_marg = epd / 2.0
+        xpd = 2.0 * abs(h_marg * (ya[last] + ua[last] * z_xp))
+    m_p = xpd / epd
+    return _Pupils(z_ep, epd, z_xp, xpd, m_p, stop_semi, n_inf, n_wide, yc, uc)
+
+
+def _unit_focus(name: str, card: _Cardinal, focus: float) -> _Conjugates:
+    """Focus by moving the whole lens: conjugates ``a + b = D - HH'``, ``a b = f (a + b)``.
+
+    Raises
+    ------
+    FocusError
+        ``focus`` is closer than the 1:1 conjugates.
+    """
+    efl = card.efl_mm
+    z_front_principal, z_rear_principal = card.front_principal_z_mm, card.rear_principal_z_mm
+    hh = z_rear_principal - z_front_principal
+    if math.isinf(focus):
+        a_dist, b_dist, m = math.inf, efl, 0.0
+    else:
+        span = focus - hh
+        # (4f + HH') - HH' may round below 4f: exact 1:1 is allowed to 1e-12
+        if span < 4.0 * efl * (1.0 - 1e-12):
+            raise FocusError(
+                f"{name}: focus {focus:g} mm is closer than the lens can focus; the "
+                f"nearest object-to-image distance is {4 * efl + hh:.4g} mm (1:1)"
+            )
+        b_dist = unit_focus_image_distance_mm(efl, span)
+        a_dist = span - b_dist
+        m = -b_dist / a_dist
+    z_image = z_rear_principal + b_dist
+    film = z_image - card.lens_length_mm
+    return _Conjugates(a_dist, b_dist, m, z_image, film)
+
+
+def _marginal_ray(
+    p: Prescription,
+    rays: _BaseRays,
+    pupils: _Pupils,
+    card: _Cardinal,
+    conj: _Conjugates,
+    focus: float,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Return the marginal ray ``(y, u)`` from the axial object point and the working f-number.
+
+    The ray passes the stop rim; at infinity it is the base ray ``a`` scaled to the
+    entrance pupil's radius.
+    """
+    ya, yb, ua, ub, last = rays.ya, rays.yb, rays.ua, rays.ub, rays.last
+    s = p.stop_index
+    epd = pupils.entrance_diameter_mm
+    if math.isinf(focus):
+        ym, um = ya * (epd / 2.0), ua * (epd / 2.0)
+    else:
+        z_obj = card.front_principal_z_mm - conj.object_mm
+        # ray y(z) = u (z - z_obj) in object space: y0 = -u z_obj, u0 = u; the
+        # products with a far object's huge -z_obj round by a relative 1e-16 only,
+        # and the scale cancels in the normalisation to the stop rim
+        ym_unit, um_unit = -z_obj * ya + yb, -z_obj * ua + ub
+        u_obj_m = pupils.stop_semi_diameter_mm / abs(ym_unit[s])
+        ym, um = ym_unit * u_obj_m, um_unit * u_obj_m
+    working = 1.0 / (2.0 * abs(um[last])) if um[last] != 0 else math.inf
+    return ym, um, working
+
+
+def _axial_clear_f_number(p: Prescription, ym: np.ndarray, n_inf: float) -> tuple[float, int]:
+    """Return the f-number with every clear aperture on the axial beam, and the 1-based limiting surface.
+
+    A surface whose clear radius is below the marginal ray's height clips the beam
+    (ratio above 1); otherwise the stop limits it.
+    """
+    s = p.stop_index
+    ratios = np.array([abs(ym[k]) / q.semi_diameter_mm for k, q in enumerate(p.surfaces)])
+    ratios[s] = 0.0
+    limiting = int(np.argmax(ratios))
+    clip = max(1.0, float(ratios[limiting]))
+    axial_clear = n_inf * clip
+    return axial_clear, (limiting if clip > 1.0 else s) + 1
+
+
 def paraxial_analysis(
     prescription: Prescription,
     *,
@@ -313,144 +611,43 @@ def paraxial_analysis(
         or a lens without positive power.
     """
     p = prescription
-    lam = p.reference_wavelength_nm if wavelength_nm is None else float(wavelength_nm)
-    focus = p.focus_mm if focus_mm is None else float(focus_mm)
-    setting = p.f_number if f_number is None else f_number
-    if not lam > 0:
-        raise FocusError(f"wavelength must be > 0 nm, got {lam}")
-    if not focus > 0:
-        raise FocusError(f"focus distance must be > 0 mm (or inf), got {focus}")
-
-    rays = trace_paraxial(
-        p, np.array([1.0, 0.0]), np.array([0.0, 1.0]), wavelength_nm=lam, dtype=dtype
-    )
-    f64 = np.float64
-    ya, yb = rays.y_mm[:, 0].astype(f64), rays.y_mm[:, 1].astype(f64)
-    ua, ub = rays.u_after[:, 0].astype(f64), rays.u_after[:, 1].astype(f64)
-    last = len(p.surfaces) - 1
-    s = p.stop_index
-    if ua[last] >= 0:
-        raise FocusError(
-            f"{p.name}: the lens has no positive power at {lam:g} nm "
-            f"(exit slope {ua[last]:.3g} for a unit-height parallel ray); it forms no real image"
-        )
-    efl = -1.0 / ua[last]
-    bfl = -ya[last] / ua[last]
-    length = p.lens_length_mm
-
-    # Front focal point from the lens turned around
-    rev = trace_paraxial(
-        p.reversed(), np.array([1.0]), np.array([0.0]), wavelength_nm=lam, dtype=dtype
-    )
-    ffl = float(-rev.y_mm[-1, 0] / rev.u_after[-1, 0])
-    z_front_focal = -ffl
-    z_front_principal = z_front_focal + efl
-    z_rear_focal = length + bfl
-    z_rear_principal = z_rear_focal - efl
-
-    # Entrance pupil: the chief ray `b - (yb_s / ya_s) a` crosses the axis at the stop
-    if ya[s] == 0:
-        raise FocusError(f"{p.name}: the stop is imaged to infinity in object space")
-    k_chief = yb[s] / ya[s]
-    z_ep = k_chief
-    stop_max = p.surfaces[s].semi_diameter_mm
-    epd_wide = 2.0 * stop_max / abs(ya[s])
-    n_wide = efl / epd_wide
-    if setting is None:
-        stop_semi = stop_max
-    else:
-        if not setting > 0:
-            raise FocusError(f"f-number must be > 0, got {setting}")
-        # a marked f-number within MARKED_F_NUMBER_SLACK below the wide-open value is
-        # wide open: the marked series rounds powers of sqrt 2 (f/2.8 is 2.83)
-        if setting < n_wide * (1 - MARKED_F_NUMBER_SLACK):
-            raise FocusError(
-                f"{p.name}: f/{setting:g} is faster than the lens's wide-open "
-                f"f/{n_wide:.4g} (stop diameter {2 * stop_max:g} mm); choose f/{n_wide:.3g} or slower"
-            )
-        stop_semi = min(stop_max, efl / max(setting, n_wide) / 2.0 * abs(ya[s]))
-    epd = 2.0 * stop_semi / abs(ya[s])
-    n_inf = efl / epd
-
-    # Chief ray (object-space slope 1 through the entrance pupil centre)
-    yc = yb - k_chief * ya
-    uc = ub - k_chief * ua
-    if uc[last] == 0:
-        z_xp, xpd = math.inf, math.inf
-    else:
-        z_xp = -yc[last] / uc[last]
-        h_marg = epd / 2.0
-        xpd = 2.0 * abs(h_marg * (ya[last] + ua[last] * z_xp))
-    m_p = xpd / epd
-
-    # Focus by moving the whole lens: conjugates a + b = D - HH', a b = f (a + b)
-    hh = z_rear_principal - z_front_principal
-    if math.isinf(focus):
-        a_dist, b_dist, m = math.inf, efl, 0.0
-    else:
-        span = focus - hh
-        # (4f + HH') - HH' may round below 4f: exact 1:1 is allowed to 1e-12
-        if span < 4.0 * efl * (1.0 - 1e-12):
-            raise FocusError(
-                f"{p.name}: focus {focus:g} mm is closer than the lens can focus; the "
-                f"nearest object-to-image distance is {4 * efl + hh:.4g} mm (1:1)"
-            )
-        b_dist = unit_focus_image_distance_mm(efl, span)
-        a_dist = span - b_dist
-        m = -b_dist / a_dist
-    z_image = z_rear_principal + b_dist
-    film = z_image - length
-
-    # Marginal ray from the axial object point through the stop rim
-    if math.isinf(focus):
-        ym, um = ya * (epd / 2.0), ua * (epd / 2.0)
-    else:
-        z_obj = z_front_principal - a_dist
-        # ray y(z) = u (z - z_obj) in object space: y0 = -u z_obj, u0 = u; the
-        # products with a far object's huge -z_obj round by a relative 1e-16 only,
-        # and the scale cancels in the normalisation to the stop rim
-        ym_unit, um_unit = -z_obj * ya + yb, -z_obj * ua + ub
-        u_obj_m = stop_semi / abs(ym_unit[s])
-        ym, um = ym_unit * u_obj_m, um_unit * u_obj_m
-    working = 1.0 / (2.0 * abs(um[last])) if um[last] != 0 else math.inf
-
-    # Axial beam against every clear aperture: a ratio above 1 clips it
-    ratios = np.array([abs(ym[k]) / q.semi_diameter_mm for k, q in enumerate(p.surfaces)])
-    ratios[s] = 0.0
-    limiting = int(np.argmax(ratios))
-    clip = max(1.0, float(ratios[limiting]))
-    axial_clear = n_inf * clip
-    limiting_surface = (limiting if clip > 1.0 else s) + 1
-
+    lam, focus, setting = _settings(p, wavelength_nm, focus_mm, f_number)
+    rays = _base_rays(p, lam, dtype)
+    card = _cardinal_points(p, rays, lam, dtype)
+    pupils = _pupils(p, rays, card.efl_mm, setting)
+    conj = _unit_focus(p.name, card, focus)
+    ym, um, working = _marginal_ray(p, rays, pupils, card, conj, focus)
+    axial_clear, limiting_surface = _axial_clear_f_number(p, ym, pupils.f_number)
     # Pinhole-equivalent focal length: chief-ray image height per unit object slope
     # (a ray rising toward the lens comes from below the axis and images above it)
-    f_eq = float(yc[last] + uc[last] * film)
-    lagrange = float((um[0] * yc[0] - uc[0] * ym[0]) * rays.n_after[0])
-
+    yc, uc, last = pupils.yc, pupils.uc, rays.last
+    f_eq = float(yc[last] + uc[last] * conj.film_distance_mm)
+    lagrange = float((um[0] * yc[0] - uc[0] * ym[0]) * rays.n_object)
+    length = card.lens_length_mm
     return ParaxialData(
         name=p.name,
         wavelength_nm=lam,
-        efl_mm=float(efl),
-        bfl_mm=float(bfl),
-        ffl_mm=ffl,
-        front_principal_mm=float(z_front_principal),
-        rear_principal_mm=float(z_rear_principal - length),
-        front_nodal_mm=float(z_front_principal),
-        rear_nodal_mm=float(z_rear_principal - length),
-        entrance_pupil=Pupil(float(z_ep), float(epd)),
-        exit_pupil=Pupil(float(z_xp), float(xpd)),
-        pupil_magnification=float(m_p),
-        f_number=float(n_inf),
-        f_number_wide_open=float(n_wide),
+        efl_mm=float(card.efl_mm),
+        bfl_mm=float(card.bfl_mm),
+        ffl_mm=card.ffl_mm,
+        front_principal_mm=float(card.front_principal_z_mm),
+        rear_principal_mm=float(card.rear_principal_z_mm - length),
+        front_nodal_mm=float(card.front_principal_z_mm),
+        rear_nodal_mm=float(card.rear_principal_z_mm - length),
+        entrance_pupil=Pupil(float(pupils.entrance_z_mm), float(pupils.entrance_diameter_mm)),
+        exit_pupil=Pupil(float(pupils.exit_z_mm), float(pupils.exit_diameter_mm)),
+        pupil_magnification=float(pupils.magnification),
+        f_number=float(pupils.f_number),
+        f_number_wide_open=float(pupils.f_number_wide_open),
         axial_clear_f_number=float(axial_clear),
         limiting_surface=limiting_surface,
-        stop_semi_diameter_mm=float(stop_semi),
+        stop_semi_diameter_mm=float(pupils.stop_semi_diameter_mm),
         working_f_number=float(working),
         focus_mm=focus,
-        film_distance_mm=float(film),
-        total_track_mm=float(z_image),
+        film_distance_mm=float(conj.film_distance_mm),
+        total_track_mm=float(conj.image_z_mm),
         lens_length_mm=float(length),
-        magnification=float(m),
+        magnification=float(conj.magnification),
         f_eq_mm=f_eq,
         lagrange_invariant=lagrange,
     )

@@ -72,6 +72,36 @@ def read_pbrt_dat(
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise LensFileError(path, f"cannot read the file ({exc.strerror})") from None
+    rows, comments = _table_rows(text, path)
+    separations = _separations_after(rows, convention, path)
+    surfaces = [
+        _surface(lineno, values, thickness, abbe, path)
+        for (lineno, values), thickness in zip(rows, separations, strict=True)
+    ]
+    stem = path.name[: -len(".dat")] if path.name.endswith(".dat") else path.stem
+    source = {"via": f"pbrt lens table {path.name}"}
+    if comments:
+        source["notes"] = " / ".join(comments)
+    return Prescription(
+        name=name or stem,
+        surfaces=tuple(surfaces),
+        title=comments[0] if comments else "",
+        source=source,
+        path=path,
+        source_format="pbrt-dat",
+    )
+
+
+def _table_rows(text: str, path: Path) -> tuple[list[tuple[int, list[float]]], list[str]]:
+    """Return the table's rows ``(line, [radius, thickness, n, aperture])`` and its comments.
+
+    Only the comments before the first row are kept (the first is the title).
+
+    Raises
+    ------
+    LensFileError
+        A value that is not a number, a row that is not four columns, fewer than two rows.
+    """
     rows: list[tuple[int, list[float]]] = []
     comments: list[str] = []
     for lineno, raw in enumerate(text.splitlines(), start=1):
@@ -95,7 +125,20 @@ def read_pbrt_dat(
         rows.append((lineno, values))
     if len(rows) < 2:
         raise LensFileError(path, "fewer than two lens rows")
+    return rows, comments
 
+
+def _separations_after(
+    rows: list[tuple[int, list[float]]], convention: DatConvention, path: Path
+) -> list[float]:
+    """Return each row's distance to the next interface, mm, under ``convention``.
+
+    Raises
+    ------
+    LensFileError
+        The separation-before signature under ``"auto"``, or a table that does not
+        look like ``"separation-before"`` when that is asked for.
+    """
     signature = rows[0][1][1] == 0.0 and rows[-1][1][1] != 0.0
     if convention == "auto" and signature:
         raise LensFileError(
@@ -114,41 +157,34 @@ def read_pbrt_dat(
                 "look like the separation-before convention",
                 rows[0][0],
             )
-        separations = [r[1][1] for r in rows[1:]] + [0.0]
-    else:
-        separations = [r[1][1] for r in rows]
+        return [r[1][1] for r in rows[1:]] + [0.0]
+    return [r[1][1] for r in rows]
 
-    surfaces = []
-    for (lineno, (radius, _, n, aperture)), thickness in zip(rows, separations, strict=True):
-        is_stop = radius == 0.0
-        if is_stop and n not in (0.0, 1.0):
-            raise LensFileError(
-                path,
-                f"the stop row (radius 0) has index {n:g}; pbrt's stop sits in air (n 0 or 1)",
-                lineno,
-            )
-        material = AIR if n in (0.0, 1.0) else _glass(n, abbe)
-        surfaces.append(
-            Surface(
-                radius_mm=math.inf if is_stop else radius,
-                thickness_mm=thickness,
-                material=material,
-                semi_diameter_mm=aperture / 2.0,
-                is_stop=is_stop,
-                line=lineno,
-            )
+
+def _surface(lineno: int, values: list[float], thickness: float, abbe: str, path: Path) -> Surface:
+    """Return the Surface of one row (radius 0: the stop, in air).
+
+    Raises
+    ------
+    LensFileError
+        A stop row with a glass index.
+    """
+    radius, _, n, aperture = values
+    is_stop = radius == 0.0
+    if is_stop and n not in (0.0, 1.0):
+        raise LensFileError(
+            path,
+            f"the stop row (radius 0) has index {n:g}; pbrt's stop sits in air (n 0 or 1)",
+            lineno,
         )
-    stem = path.name[: -len(".dat")] if path.name.endswith(".dat") else path.stem
-    source = {"via": f"pbrt lens table {path.name}"}
-    if comments:
-        source["notes"] = " / ".join(comments)
-    return Prescription(
-        name=name or stem,
-        surfaces=tuple(surfaces),
-        title=comments[0] if comments else "",
-        source=source,
-        path=path,
-        source_format="pbrt-dat",
+    material = AIR if n in (0.0, 1.0) else _glass(n, abbe)
+    return Surface(
+        radius_mm=math.inf if is_stop else radius,
+        thickness_mm=thickness,
+        material=material,
+        semi_diameter_mm=aperture / 2.0,
+        is_stop=is_stop,
+        line=lineno,
     )
 
 

@@ -82,6 +82,28 @@ class _RawSurface:
     extra: dict[str, str] = field(default_factory=dict)
 
 
+@dataclass
+class _ZmxFile:
+    """The records of a .zmx file that camval reads, before any check across surfaces.
+
+    Attributes
+    ----------
+    scale : float or None
+        Length of the file's lens unit in mm (None: no ``UNIT`` line).
+    catalogs : list of str or None
+        The ``GCAT`` catalogs, upper case (None: no ``GCAT`` line).
+    title : str
+        The ``NAME`` line.
+    surfaces : list of _RawSurface
+        Every ``SURF`` block, the object and image surfaces included.
+    """
+
+    scale: float | None = None
+    catalogs: list[str] | None = None
+    title: str = ""
+    surfaces: list[_RawSurface] = field(default_factory=list)
+
+
 def _decode(data: bytes, path: Path) -> str:
     """Return the text of a .zmx file.
 
@@ -129,11 +151,35 @@ def read_zemax_zmx(path: str | Path, name: str | None = None) -> Prescription:
         data = path.read_bytes()
     except OSError as exc:
         raise LensFileError(path, f"cannot read the file ({exc.strerror})") from None
-    text = _decode(data, path)
-    scale: float | None = None
-    catalogs: list[str] | None = None
-    title = ""
-    raw: list[_RawSurface] = []
+    parsed = _parse_zmx(_decode(data, path), path)
+    if parsed.scale is None:
+        raise UnitError(path, "missing UNIT line: the lens units are unknown (add 'UNIT MM')")
+    if len(parsed.surfaces) < 4:
+        raise LensFileError(path, "fewer than two lens surfaces between object and image")
+    lens = parsed.surfaces[1:-1]  # drop the object and image surfaces
+    surfaces = [_lens_surface(s, path, parsed.scale, parsed.catalogs) for s in lens]
+    return Prescription(
+        name=name or path.stem,
+        surfaces=tuple(surfaces),
+        title=parsed.title,
+        source={"via": f"Zemax file {path.name}"},
+        path=path,
+        source_format="zemax-zmx",
+    )
+
+
+def _parse_zmx(text: str, path: Path) -> _ZmxFile:
+    """Read the file-level records and the ``SURF`` blocks of a .zmx file's text.
+
+    Raises
+    ------
+    UnitError
+        An unknown ``UNIT``.
+    LensFileError
+        A record without its number, or a decentre, tilt or obscuration.
+    """
+    parsed = _ZmxFile()
+    raw = parsed.surfaces
     for lineno, line in enumerate(text.splitlines(), start=1):
         tokens = line.split()
         if not tokens:
@@ -144,85 +190,87 @@ def read_zemax_zmx(path: str | Path, name: str | None = None) -> Prescription:
                 raise UnitError(
                     path, f"unknown lens units {args[:1]}; expected MM, CM, IN or METER", lineno
                 )
-            scale = _UNITS[args[0].upper()]
+            parsed.scale = _UNITS[args[0].upper()]
         elif key == "NAME" and not raw:
-            title = " ".join(args)
+            parsed.title = " ".join(args)
         elif key == "GCAT" and not raw:
-            catalogs = [a.upper() for a in args]
+            parsed.catalogs = [a.upper() for a in args]
         elif key == "SURF":
             raw.append(_RawSurface(number=int(_num(args[:1], path, lineno, "SURF")), line=lineno))
-        elif not raw:
-            continue
-        else:
-            s = raw[-1]
-            if key == "TYPE":
-                s.kind = args[0].upper() if args else ""
-            elif key == "CURV":
-                s.curvature = _num(args[:1], path, lineno, "CURV")
-            elif key == "CONI":
-                s.conic = _num(args[:1], path, lineno, "CONI")
-            elif key == "PARM":
-                number = _num(args[:1], path, lineno, "PARM")
-                s.parms[int(number)] = (_num(args[1:2], path, lineno, "PARM n"), lineno)
-            elif key == "DISZ":
-                s.thickness = _num(args[:1], path, lineno, "DISZ")
-            elif key == "GLAS":
-                s.glass = (args[0] if args else "", args[1:])
-            elif key == "DIAM":
-                s.semi_diameter = _num(args[:1], path, lineno, "DIAM")
-            elif key == "STOP":
-                s.stop = True
-            elif key == "COMM":
-                s.comment = " ".join(args)
-            elif key in _REFUSED:
-                value = _num(args[:1], path, lineno, key) if args else 1.0
-                if value != 0.0:
-                    raise LensFileError(
-                        path,
-                        f"surface {s.number} has {_REFUSED[key]} ({key} {value:g}); camval "
-                        "reads centred STANDARD and EVENASPH surfaces only",
-                        lineno,
-                    )
-    if scale is None:
-        raise UnitError(path, "missing UNIT line: the lens units are unknown (add 'UNIT MM')")
-    if len(raw) < 4:
-        raise LensFileError(path, "fewer than two lens surfaces between object and image")
-    lens = raw[1:-1]  # drop the object and image surfaces
-    surfaces = []
-    for s in lens:
-        if s.kind not in _SURFACE_TYPES:
+        elif raw:
+            _surface_record(raw[-1], key, args, path, lineno)
+    return parsed
+
+
+def _surface_record(s: _RawSurface, key: str, args: list[str], path: Path, lineno: int) -> None:
+    """Store one record of a ``SURF`` block in ``s``; records camval does not read are ignored.
+
+    Raises
+    ------
+    LensFileError
+        A record without its number, or a non-zero decentre, tilt or obscuration.
+    """
+    if key == "TYPE":
+        s.kind = args[0].upper() if args else ""
+    elif key == "CURV":
+        s.curvature = _num(args[:1], path, lineno, "CURV")
+    elif key == "CONI":
+        s.conic = _num(args[:1], path, lineno, "CONI")
+    elif key == "PARM":
+        number = _num(args[:1], path, lineno, "PARM")
+        s.parms[int(number)] = (_num(args[1:2], path, lineno, "PARM n"), lineno)
+    elif key == "DISZ":
+        s.thickness = _num(args[:1], path, lineno, "DISZ")
+    elif key == "GLAS":
+        s.glass = (args[0] if args else "", args[1:])
+    elif key == "DIAM":
+        s.semi_diameter = _num(args[:1], path, lineno, "DIAM")
+    elif key == "STOP":
+        s.stop = True
+    elif key == "COMM":
+        s.comment = " ".join(args)
+    elif key in _REFUSED:
+        value = _num(args[:1], path, lineno, key) if args else 1.0
+        if value != 0.0:
             raise LensFileError(
                 path,
-                f"surface {s.number} is of TYPE {s.kind}; camval reads STANDARD (sphere, "
-                "conic) and EVENASPH (even asphere) surfaces only",
-                s.line,
+                f"surface {s.number} has {_REFUSED[key]} ({key} {value:g}); camval "
+                "reads centred STANDARD and EVENASPH surfaces only",
+                lineno,
             )
-        if s.semi_diameter is None or s.semi_diameter <= 0:
-            raise LensFileError(
-                path, f"surface {s.number} has no DIAM (semi-diameter); add one", s.line
-            )
-        radius = math.inf if s.curvature == 0 else 1.0 / s.curvature
-        asphere_r2, asphere = _even_asphere(s, path, scale)
-        surfaces.append(
-            Surface(
-                radius_mm=radius * scale,
-                thickness_mm=s.thickness * scale,
-                material=_material(s, path, catalogs),
-                semi_diameter_mm=s.semi_diameter * scale,
-                is_stop=s.stop,
-                line=s.line,
-                conic=s.conic,
-                asphere=asphere,
-                asphere_r2=asphere_r2,
-            )
+
+
+def _lens_surface(s: _RawSurface, path: Path, scale: float, catalogs: list[str] | None) -> Surface:
+    """Check a lens surface's type and semi-diameter and convert it to a Surface in mm.
+
+    Raises
+    ------
+    LensFileError, GlassError
+        An unread surface type, a missing DIAM, a mirror, an unknown glass or PARM.
+    """
+    if s.kind not in _SURFACE_TYPES:
+        raise LensFileError(
+            path,
+            f"surface {s.number} is of TYPE {s.kind}; camval reads STANDARD (sphere, "
+            "conic) and EVENASPH (even asphere) surfaces only",
+            s.line,
         )
-    return Prescription(
-        name=name or path.stem,
-        surfaces=tuple(surfaces),
-        title=title,
-        source={"via": f"Zemax file {path.name}"},
-        path=path,
-        source_format="zemax-zmx",
+    if s.semi_diameter is None or s.semi_diameter <= 0:
+        raise LensFileError(
+            path, f"surface {s.number} has no DIAM (semi-diameter); add one", s.line
+        )
+    radius = math.inf if s.curvature == 0 else 1.0 / s.curvature
+    asphere_r2, asphere = _even_asphere(s, path, scale)
+    return Surface(
+        radius_mm=radius * scale,
+        thickness_mm=s.thickness * scale,
+        material=_material(s, path, catalogs),
+        semi_diameter_mm=s.semi_diameter * scale,
+        is_stop=s.stop,
+        line=s.line,
+        conic=s.conic,
+        asphere=asphere,
+        asphere_r2=asphere_r2,
     )
 
 

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from camval.backend import get_ops, to_numpy
+from camval.backend import ArrayOps, get_ops, to_numpy
 from camval.errors import CamvalError
 from camval.models.base import LensModel
 from camval.optics.paraxial import ParaxialData
@@ -27,6 +27,11 @@ from camval.render.frames import cam_from_lens, dir_cam_from_lens, film_from_pix
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import Checkerboard, FlatField, Target
 from camval.targets.poses import Pose
+
+if TYPE_CHECKING:
+    from camval.models.approximate import PinholeDofModel
+    from camval.models.geometric import GeometricModel
+    from camval.models.spectral import SpectralModel
 
 __all__ = ["RenderError", "film_irradiance", "sample_pattern"]
 
@@ -131,65 +136,156 @@ def film_irradiance(
     -------
     ndarray of float64, shape (H, W), or (height, width) of the window
     """
-    if not isinstance(target, FlatField) and pose is None:
-        raise RenderError(f"{target.name}: a board needs a pose")
-    scene = _Scene(target, pose, par.entrance_pupil_z_mm)
-    x0, y0, w, h = _window(window_px, sensor)
-    if spp < 1:
-        raise RenderError(f"samples per pixel must be >= 1, got {spp}")
+    window = _checked_window(target, pose, sensor, window_px, spp)
     from camval.models.approximate import PinholeDofModel
     from camval.models.spectral import SpectralModel
 
     # the composite rungs render through the plain ones with the same options
-    same = {
-        "tile_samples": tile_samples,
-        "progress": progress,
-        "fused": fused,
-        "device": device,
-        "dtype": dtype,
-    }
+    same = dict(
+        tile_samples=tile_samples, progress=progress, fused=fused, device=device, dtype=dtype
+    )
     if isinstance(model, PinholeDofModel):
-        from camval.render.postdof import blur_by_depth, pixel_depth_mm
-
-        # the blur reaches past the window: render a margin of its largest radius
-        # (the depth of the window's pixels only: a pilot renders many small windows)
-        depth = pixel_depth_mm(model, pose, sensor, (x0, y0, w, h))
-        radius = 0.5 * np.max(model.coc_diameter_mm(depth))
-        m = math.ceil(float(radius) / sensor.pixel_pitch_mm) + 2
-        wx0, wy0 = max(0, x0 - m), max(0, y0 - m)
-        wx1, wy1 = min(sensor.width_px, x0 + w + m), min(sensor.height_px, y0 + h + m)
-        wide = (wx0, wy0, wx1 - wx0, wy1 - wy0)
-        sharp = film_irradiance(
-            model.pinhole(), par, target, pose, sensor, spp=spp, seed=seed, window_px=wide, **same
+        return _blurred_by_depth(
+            model, par, target, pose, sensor, window, spp=spp, seed=seed, **same
         )
-        blurred = blur_by_depth(sharp, model, pixel_depth_mm(model, pose, sensor, wide), sensor)
-        return blurred[y0 - wy0 : y0 - wy0 + h, x0 - wx0 : x0 - wx0 + w]
     if isinstance(model, SpectralModel):
-        # each wavelength node with its share of the samples, summed with its weight
-        share = max(1, math.ceil(spp / len(model.members)))
-        return sum(
-            wt
-            * film_irradiance(
-                m,
-                par,
-                target,
-                pose,
-                sensor,
-                spp=share,
-                seed=seed * 7919 + k,
-                window_px=window_px,
-                **same,
-            )
-            for k, (m, wt) in enumerate(zip(model.members, model.weights, strict=True))
+        return _spectral_sum(
+            model, par, target, pose, sensor, window_px, spp=spp, seed=seed, **same
         )
-    pattern = sample_pattern(spp, seed)
-    shifts = _pixel_shifts(seed, sensor.width_px, (x0, y0, w, h))
-    if fused is None:
-        from camval.models.approximate import PinholeModel, ThickLensModel
-        from camval.models.geometric import GeometricModel
-        from camval.models.mapped import MappedModel
-        from camval.render.fused import fused_render_available
+    samples = _PixelSamples(sample_pattern(spp, seed), _pixel_shifts(seed, sensor.width_px, window))
+    if _use_fused(model, target, fused, device, dtype):
+        return _fused(model, target, pose, sensor, samples, par.entrance_pupil_z_mm, window)
+    ops, like = _array_backend(device, dtype)
+    scene = _Scene(target, pose, par.entrance_pupil_z_mm)
+    return _render_tiles(model, scene, sensor, samples, window, ops, like, tile_samples, progress)
 
+
+def _checked_window(
+    target: Target,
+    pose: Pose | None,
+    sensor: SensorModel,
+    window_px: tuple[int, int, int, int] | None,
+    spp: int,
+) -> tuple[int, int, int, int]:
+    """Check a render request; return ``(x0, y0, width, height)`` of the pixels to render.
+
+    Raises
+    ------
+    RenderError
+        For a board without a pose, a window off the sensor, or ``spp < 1``.
+    """
+    if not isinstance(target, FlatField) and pose is None:
+        raise RenderError(f"{target.name}: a board needs a pose")
+    window = _window(window_px, sensor)
+    if spp < 1:
+        raise RenderError(f"samples per pixel must be >= 1, got {spp}")
+    return window
+
+
+class _PixelSamples(NamedTuple):
+    """The sample points of every pixel: one pattern, shifted per pixel.
+
+    Attributes
+    ----------
+    pattern : ndarray of shape (spp, 4)
+        The scrambled Halton points of :func:`sample_pattern` (pixel x, y, aperture u, v).
+    shifts : ndarray of shape (height, width, 4)
+        Each pixel's Cranley-Patterson offset (:func:`_pixel_shifts`).
+    """
+
+    pattern: np.ndarray
+    shifts: np.ndarray
+
+
+def _blurred_by_depth(
+    model: PinholeDofModel,
+    par: ParaxialData,
+    target: Target,
+    pose: Pose | None,
+    sensor: SensorModel,
+    window: tuple[int, int, int, int],
+    *,
+    spp: int,
+    seed: int,
+    **options: Any,
+) -> np.ndarray:
+    """Render a pinhole-with-depth-of-field model: the pinhole image, blurred by depth.
+
+    The blur reaches past the window, so the pinhole image is rendered with a
+    margin of the largest blur radius (from the depth of the window's pixels only:
+    a pilot renders many small windows) and cut back to the window after blurring.
+    ``options`` are :func:`film_irradiance`'s.
+    """
+    from camval.render.postdof import blur_by_depth, pixel_depth_mm
+
+    x0, y0, w, h = window
+    depth = pixel_depth_mm(model, pose, sensor, window)
+    radius = 0.5 * np.max(model.coc_diameter_mm(depth))
+    m = math.ceil(float(radius) / sensor.pixel_pitch_mm) + 2
+    wx0, wy0 = max(0, x0 - m), max(0, y0 - m)
+    wx1, wy1 = min(sensor.width_px, x0 + w + m), min(sensor.height_px, y0 + h + m)
+    wide = (wx0, wy0, wx1 - wx0, wy1 - wy0)
+    sharp = film_irradiance(
+        model.pinhole(), par, target, pose, sensor, spp=spp, seed=seed, window_px=wide, **options
+    )
+    blurred = blur_by_depth(sharp, model, pixel_depth_mm(model, pose, sensor, wide), sensor)
+    return blurred[y0 - wy0 : y0 - wy0 + h, x0 - wx0 : x0 - wx0 + w]
+
+
+def _spectral_sum(
+    model: SpectralModel,
+    par: ParaxialData,
+    target: Target,
+    pose: Pose | None,
+    sensor: SensorModel,
+    window_px: tuple[int, int, int, int] | None,
+    *,
+    spp: int,
+    seed: int,
+    **options: Any,
+) -> np.ndarray:
+    """Render a spectral model: each wavelength node with its share of the samples, weighted.
+
+    Node ``k`` renders with the seed ``seed * 7919 + k``; ``options`` are
+    :func:`film_irradiance`'s.
+    """
+    share = max(1, math.ceil(spp / len(model.members)))
+    return sum(
+        wt
+        * film_irradiance(
+            m,
+            par,
+            target,
+            pose,
+            sensor,
+            spp=share,
+            seed=seed * 7919 + k,
+            window_px=window_px,
+            **options,
+        )
+        for k, (m, wt) in enumerate(zip(model.members, model.weights, strict=True))
+    )
+
+
+def _use_fused(
+    model: LensModel, target: Target, fused: bool | None, device: str | None, dtype: str
+) -> bool:
+    """Return True to render with the fused kernel; check that the options agree.
+
+    ``fused=None`` takes it where numba is installed, the target is a checkerboard or
+    a flat field, the kernel knows the model and no ``device`` is named.
+
+    Raises
+    ------
+    RenderError
+        For float32 without a ``device``, or the fused kernel with one.
+    """
+    from camval.models.approximate import PinholeModel, ThickLensModel
+    from camval.models.geometric import GeometricModel
+    from camval.models.mapped import MappedModel
+    from camval.render.fused import fused_render_available
+
+    if fused is None:
         fused = (
             device is None
             and fused_render_available()
@@ -200,19 +296,43 @@ def film_irradiance(
         raise RenderError("float32 renders run on torch: give device= as well")
     if fused and device is not None:
         raise RenderError("the fused kernel runs on the CPU with numpy; drop device= or fused=True")
-    if fused:
-        return _fused(
-            model, target, pose, sensor, pattern, shifts, par.entrance_pupil_z_mm, (x0, y0, w, h)
-        )
-    if device is not None:
-        ops = get_ops(backend="torch")
-        if dtype not in ("float64", "float32"):
-            raise RenderError(f"dtype must be float64 or float32, got {dtype!r}")
-        like = ops.xp.zeros(1, dtype=getattr(ops.xp, dtype), device=device)
-    else:
-        ops = get_ops(backend="numpy")
-        like = np.zeros(1)
-    pattern_b = ops.to_backend(pattern, like=like)
+    return fused
+
+
+def _array_backend(device: str | None, dtype: str) -> tuple[ArrayOps, Any]:
+    """Return the array operations and a one-element array of the render's backend and dtype.
+
+    numpy float64 without a ``device``; torch on ``device`` in ``dtype`` with one.
+    """
+    if device is None:
+        return get_ops(backend="numpy"), np.zeros(1)
+    ops = get_ops(backend="torch")
+    if dtype not in ("float64", "float32"):
+        raise RenderError(f"dtype must be float64 or float32, got {dtype!r}")
+    return ops, ops.xp.zeros(1, dtype=getattr(ops.xp, dtype), device=device)
+
+
+def _render_tiles(
+    model: LensModel,
+    scene: _Scene,
+    sensor: SensorModel,
+    samples: _PixelSamples,
+    window: tuple[int, int, int, int],
+    ops: ArrayOps,
+    like: Any,
+    tile_samples: int,
+    progress: bool,
+) -> np.ndarray:
+    """Render a window with the model's ray generator, in tiles of rows (numpy or torch).
+
+    Each tile's samples, shape (rows, cols, spp, 4), are the pattern shifted per pixel
+    and wrapped into [0, 1); a pixel's irradiance is the mean of its samples' ray
+    weight times the scene radiance (0 for dead rays). The arrays take the backend,
+    dtype and device of ``like``; the result is numpy float64.
+    """
+    x0, y0, w, h = window
+    spp = len(samples.pattern)
+    pattern_b = ops.to_backend(samples.pattern, like=like)
     out = np.zeros((h, w))
     rows_per_tile = max(1, tile_samples // (w * spp))
     cols = ops.to_backend(np.arange(x0, x0 + w, dtype=float), like=like)
@@ -221,9 +341,8 @@ def film_irradiance(
         r1 = min(h, r0 + rows_per_tile)
         rows = ops.to_backend(np.arange(y0 + r0, y0 + r1, dtype=float), like=like)
         # samples: (rows, cols, spp, 4), shifted per pixel, wrapped into [0, 1)
-        smp = (
-            pattern_b[None, None, :, :] + ops.to_backend(shifts[r0:r1], like=like)[:, :, None, :]
-        ) % 1.0
+        shifts = ops.to_backend(samples.shifts[r0:r1], like=like)
+        smp = (pattern_b[None, None, :, :] + shifts[:, :, None, :]) % 1.0
         u = cols[None, :, None] + smp[..., 0] - 0.5
         v = rows[:, None, None] + smp[..., 1] - 0.5
         film = film_from_pixel(ops.stack_last([u + 0.0 * v, v + 0.0 * u]), sensor)
@@ -275,28 +394,62 @@ def _window(
     return x0, y0, w, h
 
 
-def _fused(model, target, pose, sensor, pattern, shifts, z_ep, window) -> np.ndarray:
-    """Run the fused kernel with the parameters of the model and target."""
+class _KernelLens(NamedTuple):
+    """A lens model as the fused kernel's arguments (zeros where the kind has none).
+
+    Attributes
+    ----------
+    kind : int
+        ``MAPPED``, ``PINHOLE``, ``THICK`` or ``GEOMETRIC`` of :mod:`camval.render.fused`.
+    params : ndarray
+        The model's numbers (per kind, in the kernel's order).
+    radii, bounds : ndarray
+        A table over film radius: the mapped model's (bounds column 0: the weight in
+        sr), or the geometric model's exit-pupil bounds.
+    vertex_z, curvature, semi_diameter, eta, skip : ndarray of shape (S,)
+        The geometric model's surfaces in the order of travel toward the scene:
+        vertex (mm), curvature (1/mm), clear aperture (mm), index ratio ``n_after /
+        n_before``, and True where both sides are the same medium.
+    aspheric, conic : ndarray of shape (S,)
+    coefficients : ndarray of shape (S, 10)
+        As :meth:`camval.trace.tracer.LensGeometry.asphere_arrays`.
+    """
+
+    kind: int
+    params: np.ndarray
+    radii: np.ndarray
+    bounds: np.ndarray
+    vertex_z: np.ndarray
+    curvature: np.ndarray
+    semi_diameter: np.ndarray
+    eta: np.ndarray
+    skip: np.ndarray
+    aspheric: np.ndarray
+    conic: np.ndarray
+    coefficients: np.ndarray
+
+
+def _kernel_lens(model: LensModel, sensor: SensorModel) -> _KernelLens:
+    """Return the fused kernel's arguments for a mapped, pinhole, thick or geometric model."""
     from camval.models.approximate import PinholeModel, ThickLensModel
     from camval.models.geometric import GeometricModel
     from camval.models.mapped import MappedModel
     from camval.render import fused as fk
 
-    x0, y0, w, h = window
-    empty = np.zeros(2)
-    radii, bounds = empty, np.zeros((2, 4))
-    zs = cs = semis = etas = kks = np.zeros(1)
-    skip = asph = np.zeros(1, bool)
-    coefs = np.zeros((1, 10))
+    radii, bounds = np.zeros(2), np.zeros((2, 4))
+    zs = np.zeros(1)
+    skip = np.zeros(1, bool)
+    none = (zs, zs, zs, zs, skip, skip, zs, np.zeros((1, 10)))
     if isinstance(model, MappedModel):
-        kind, mp = fk.MAPPED, np.array([model.centre_z_mm, model.radius_step_mm])
         radii = np.nan_to_num(np.asarray(model.field_rad, float), nan=-1.0)
         bounds = np.zeros((len(radii), 4))
         bounds[:, 0] = model.weight_sr
-    elif isinstance(model, PinholeModel):
-        kind, mp = fk.PINHOLE, np.array([model.centre_z_mm, model.f_eq_mm, model.working_f_number])
-    elif isinstance(model, ThickLensModel):
-        kind = fk.THICK
+        mp = np.array([model.centre_z_mm, model.radius_step_mm])
+        return _KernelLens(fk.MAPPED, mp, radii, bounds, *none)
+    if isinstance(model, PinholeModel):
+        mp = np.array([model.centre_z_mm, model.f_eq_mm, model.working_f_number])
+        return _KernelLens(fk.PINHOLE, mp, radii, bounds, *none)
+    if isinstance(model, ThickLensModel):
         mp = np.array(
             [
                 model.front_principal_z_mm,
@@ -306,62 +459,101 @@ def _fused(model, target, pose, sensor, pattern, shifts, z_ep, window) -> np.nda
                 model.working_f_number,
             ]
         )
-    elif isinstance(model, GeometricModel):
-        kind = fk.GEOMETRIC
-        g = model.geometry
-        mp = np.array([model.image_plane_z_mm, g.vertex_z_mm[-1]])
-        radii, bounds = np.asarray(model.radii_mm, float), np.asarray(model.bounds, float)
-        order = list(range(len(g.vertex_z_mm) - 1, -1, -1))
-        n = g.indices(model.paraxial.wavelength_nm)
-        zs = np.array([g.vertex_z_mm[k] for k in order])
-        cs = np.array([g.curvature_per_mm[k] for k in order])
-        semis = np.array([g.semi_diameter_mm[k] for k in order])
-        etas = np.array([n[k + 1] / n[k] for k in order])
-        skip = np.array([g.same_medium[k] for k in order])
-        asph, kks, coefs = g.asphere_arrays(order)
-        r_max = float(np.max(np.hypot(*sensor.size_mm)) / 2)
-        if r_max > radii[-1] * (1 + 1e-12):
-            raise RenderError(
-                f"the sensor's half diagonal {r_max:.4g} mm is beyond the geometric model's bounds "
-                f"table ({radii[-1]:.4g} mm); build it with max_film_radius_mm >= {r_max:.4g}"
-            )
-    else:
-        raise RenderError(f"the fused renderer does not know the model {type(model).__name__}")
+        return _KernelLens(fk.THICK, mp, radii, bounds, *none)
+    if isinstance(model, GeometricModel):
+        return _geometric_kernel_lens(model, sensor)
+    raise RenderError(f"the fused renderer does not know the model {type(model).__name__}")
+
+
+def _geometric_kernel_lens(model: GeometricModel, sensor: SensorModel) -> _KernelLens:
+    """Return the fused kernel's arguments for a geometric model, surfaces from the film out.
+
+    Raises
+    ------
+    RenderError
+        When the sensor's half diagonal reaches past the model's bounds table.
+    """
+    from camval.render import fused as fk
+
+    g = model.geometry
+    mp = np.array([model.image_plane_z_mm, g.vertex_z_mm[-1]])
+    radii, bounds = np.asarray(model.radii_mm, float), np.asarray(model.bounds, float)
+    order = list(range(len(g.vertex_z_mm) - 1, -1, -1))
+    n = g.indices(model.paraxial.wavelength_nm)
+    zs = np.array([g.vertex_z_mm[k] for k in order])
+    cs = np.array([g.curvature_per_mm[k] for k in order])
+    semis = np.array([g.semi_diameter_mm[k] for k in order])
+    etas = np.array([n[k + 1] / n[k] for k in order])
+    skip = np.array([g.same_medium[k] for k in order])
+    asph, kks, coefs = g.asphere_arrays(order)
+    r_max = float(np.max(np.hypot(*sensor.size_mm)) / 2)
+    if r_max > radii[-1] * (1 + 1e-12):
+        raise RenderError(
+            f"the sensor's half diagonal {r_max:.4g} mm is beyond the geometric model's bounds "
+            f"table ({radii[-1]:.4g} mm); build it with max_film_radius_mm >= {r_max:.4g}"
+        )
+    return _KernelLens(fk.GEOMETRIC, mp, radii, bounds, zs, cs, semis, etas, skip, asph, kks, coefs)
+
+
+def _kernel_target(
+    target: Target, pose: Pose | None
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """Return the fused kernel's target arguments: kind, numbers, board rotation and translation.
+
+    A flat field (with its black patch's cosine, or -3 for none) or a checkerboard.
+    """
+    from camval.render import fused as fk
+
     if isinstance(target, FlatField):
-        tk = fk.FLAT
         patch = (
             -3.0
             if target.black_patch_deg is None
             else math.cos(math.radians(target.black_patch_deg))
         )
-        tp = np.array([target.radiance_W_m2_sr, patch])
-        rot, trans = np.eye(3), np.zeros(3)
-    else:
-        tk = fk.CHECKER
-        cols, rows = target.inner_corners
-        tp = np.array(
-            [
-                target.white_radiance_W_m2_sr,
-                cols,
-                rows,
-                target.square_size_mm,
-                target.margin_mm,
-                target.reflectance_black,
-                target.reflectance_white,
-                target.background_reflectance,
-            ],
-            float,
-        )
-        rot, trans = np.ascontiguousarray(pose.R), np.ascontiguousarray(pose.t_mm)
+        return fk.FLAT, np.array([target.radiance_W_m2_sr, patch]), np.eye(3), np.zeros(3)
+    cols, rows = target.inner_corners
+    tp = np.array(
+        [
+            target.white_radiance_W_m2_sr,
+            cols,
+            rows,
+            target.square_size_mm,
+            target.margin_mm,
+            target.reflectance_black,
+            target.reflectance_white,
+            target.background_reflectance,
+        ],
+        float,
+    )
+    return fk.CHECKER, tp, np.ascontiguousarray(pose.R), np.ascontiguousarray(pose.t_mm)
+
+
+def _fused(
+    model: LensModel,
+    target: Target,
+    pose: Pose | None,
+    sensor: SensorModel,
+    samples: _PixelSamples,
+    z_ep: float,
+    window: tuple[int, int, int, int],
+) -> np.ndarray:
+    """Run the fused kernel with the parameters of the model and target."""
+    from camval.render import fused as fk
+
+    x0, y0, w, h = window
+    lens = _kernel_lens(model, sensor)
+    tk, tp, rot, trans = _kernel_target(target, pose)
     cu, cv = sensor.principal_point_px
     out = np.zeros((h, w))
     # the window's pixel (0, 0) is the sensor's (x0, y0)
     cu, cv = cu - x0, cv - y0
     fresnel = bool(getattr(model, "fresnel", False))
-    film = (np.ascontiguousarray(pattern), np.ascontiguousarray(shifts), cu, cv)
-    lens_args = (mp, radii, bounds, zs, cs, semis, etas, skip)
+    film = (np.ascontiguousarray(samples.pattern), np.ascontiguousarray(samples.shifts), cu, cv)
+    lens_args = (lens.params, lens.radii, lens.bounds, lens.vertex_z, lens.curvature)
+    lens_args += (lens.semi_diameter, lens.eta, lens.skip)
     scene_args = (tk, tp, rot, trans, z_ep)
-    if kind == fk.GEOMETRIC and not fresnel and fk.geometric_kernel is not None:
+    asph, kks, coefs = lens.aspheric, lens.conic, lens.coefficients
+    if lens.kind == fk.GEOMETRIC and not fresnel and fk.geometric_kernel is not None:
         # each row's samples traced as one vectorised block (the same numbers)
         fk.geometric_kernel(
             out, *film, sensor.pixel_pitch_mm, *lens_args, *scene_args, asph, kks, coefs
@@ -371,7 +563,7 @@ def _fused(model, target, pose, sensor, pattern, shifts, z_ep, window) -> np.nda
             out,
             *film,
             sensor.pixel_pitch_mm,
-            kind,
+            lens.kind,
             *lens_args,
             *scene_args,
             fresnel,

@@ -375,13 +375,62 @@ def run_catalog(
         If Dask is missing or the scheduler cannot be reached.
         Also if both ``workers`` and ``scheduler`` are given, or nothing is to run.
     """
-    from camval.report.writer import build_report, write_report
-
     if workers is not None and scheduler is not None:
         raise CamvalError("give --workers or --scheduler, not both")
     if not tasks:
         raise CamvalError("nothing to run: no lens given")
-    out = Path(out_dir)
+    plan = _plan_run(tasks, Path(out_dir), resume=resume)
+    _execute(plan, progress, workers=workers, scheduler=scheduler, retries=retries)
+    return _write_run_report(plan, resume=resume, kind=kind, command=command)
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """What a catalog run has to do, and the entries it has so far.
+
+    Attributes
+    ----------
+    out_dir : Path
+        The report folder.
+    hashes : list of str
+        Input hash of every task, in task order (a repeated task repeats its hash).
+    kept : list of str
+        Input hashes of the entries kept from an earlier run, sorted.
+    todo : list of (Task, str)
+        The tasks to run and their hashes, one per input hash, in task order.
+    results : dict
+        Entries by input hash: the kept ones, then each as :meth:`save` stores it.
+    """
+
+    out_dir: Path
+    hashes: list[str]
+    kept: list[str]
+    todo: list[tuple[Task, str]]
+    results: dict[str, dict[str, Any]]
+
+    @property
+    def entries_dir(self) -> Path:
+        """The folder of the finished entries, ``out_dir/.entries``."""
+        return self.out_dir / ENTRIES_DIR
+
+    def save(self, entry: dict[str, Any]) -> None:
+        """Write a finished entry to :attr:`entries_dir` at once, atomically, and keep it."""
+        self.entries_dir.mkdir(parents=True, exist_ok=True)
+        _write_atomic(
+            self.entries_dir / f"{entry['input_hash']}.json",
+            json.dumps(entry, allow_nan=False) + "\n",
+        )
+        self.results[entry["input_hash"]] = entry
+
+
+def _plan_run(tasks: Sequence[Task], out: Path, *, resume: bool) -> _Plan:
+    """Keep the finished entries of ``out`` (``resume``) or remove them; list what to run.
+
+    Raises
+    ------
+    CamvalError
+        ``resume`` and the report in ``out`` cannot be read.
+    """
     entries_dir = out / ENTRIES_DIR
     finished = _load_finished(out) if resume else {}
     if not resume and entries_dir.exists():
@@ -394,38 +443,63 @@ def run_catalog(
         if h not in finished and h not in seen:
             seen.add(h)
             todo.append((task, h))
-    results = {h: finished[h] for h in kept}
+    return _Plan(out, hashes, kept, todo, {h: finished[h] for h in kept})
 
-    def save(entry: dict[str, Any]) -> None:
-        entries_dir.mkdir(parents=True, exist_ok=True)
-        _write_atomic(
-            entries_dir / f"{entry['input_hash']}.json",
-            json.dumps(entry, allow_nan=False) + "\n",
-        )
-        results[entry["input_hash"]] = entry
 
+def _execute(
+    plan: _Plan,
+    progress: bool | Progress,
+    *,
+    workers: int | None,
+    scheduler: str | None,
+    retries: int,
+) -> None:
+    """Run the plan's tasks in this process or on Dask, saving each entry as it finishes.
+
+    Raises
+    ------
+    RunInterrupted
+        On Ctrl-C, after the finished entries are safe on disk.
+    ClusterError
+        If Dask is missing or the scheduler cannot be reached.
+    """
     if isinstance(progress, Progress):
         bar = progress
     else:
-        bar = Progress(len(todo), skipped=len(kept), enabled=progress)
+        bar = Progress(len(plan.todo), skipped=len(plan.kept), enabled=progress)
     try:
-        if todo:
+        if plan.todo:
             if workers is None and scheduler is None:
-                _run_serial(todo, save, bar)
+                _run_serial(plan.todo, plan.save, bar)
             else:
                 with _dask_client(workers, scheduler) as client:
-                    _run_dask(todo, save, bar, client, retries)
+                    _run_dask(plan.todo, plan.save, bar, client, retries)
     except KeyboardInterrupt:
         bar.close()
-        done = sum(h in results for h in set(hashes))
-        raise RunInterrupted(out, done, len(set(hashes))) from None
+        done = sum(h in plan.results for h in set(plan.hashes))
+        raise RunInterrupted(plan.out_dir, done, len(set(plan.hashes))) from None
     bar.close()
-    entries = [results[h] for h in hashes]
+
+
+def _write_run_report(
+    plan: _Plan, *, resume: bool, kind: str, command: list[str] | None
+) -> CatalogRun:
+    """Put the entries in task order and write the report (not when none could run).
+
+    Raises
+    ------
+    CamvalError
+        Every entry is a bad input: the first entry's message.
+    """
+    from camval.report.writer import build_report, write_report
+
+    out = plan.out_dir
+    entries = [plan.results[h] for h in plan.hashes]
     if all(e.get("exit_code") == 2 for e in entries):
         # nothing could run (a usage error, or the one lens given is bad): as a single
         # validate, an error and no report, so an earlier report is not replaced
         if not resume:
-            shutil.rmtree(entries_dir, ignore_errors=True)
+            shutil.rmtree(plan.entries_dir, ignore_errors=True)
             with contextlib.suppress(OSError):
                 out.rmdir()  # only if this run created it and left it empty
         first = entries[0]["error"]["message"]
@@ -438,7 +512,7 @@ def run_catalog(
         report=report,
         out_dir=out,
         entries=entries,
-        ran=[h for _, h in todo],
-        kept=kept,
+        ran=[h for _, h in plan.todo],
+        kept=plan.kept,
         exit_code=max(codes, default=0),
     )

@@ -17,7 +17,7 @@ import numpy as np
 
 from camval.fileio import write_json
 from camval.models import ModelName, make_model
-from camval.optics.paraxial import ParaxialData, paraxial_analysis
+from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
 from camval.progress import progress_bar
 from camval.render.frames import lens_from_cam, pixel_from_film
@@ -29,6 +29,7 @@ from camval.sensor.spec import SensorModel
 from camval.targets.definitions import FlatField, Target
 from camval.targets.poses import Pose, generate_poses
 from camval.trace.mapping import lens_truth, needs_angle_model
+from camval.trace.system import OpticalSystem, system_of
 
 __all__ = [
     "RenderSet",
@@ -91,23 +92,23 @@ def default_distance_mm(
 
 
 def focus_for_distance(
-    lens: Prescription, distance_mm: float, *, f_number: float | None = None
+    lens: Prescription | OpticalSystem, distance_mm: float, *, f_number: float | None = None
 ) -> float:
     """Return the focus (object to image plane, mm) that images a board at ``distance_mm`` sharp.
 
-    ``distance_mm`` is measured from the paraxial entrance pupil, as poses are.
+    ``distance_mm`` is measured from the paraxial entrance pupil, as poses are. A
+    system keeps its f-number where ``f_number`` is None.
     """
-    par = paraxial_analysis(lens, f_number=f_number)
+    system = system_of(lens, f_number=f_number)
     guess = distance_mm
     for _ in range(3):
-        par = paraxial_analysis(lens, f_number=f_number, focus_mm=guess)
+        par = system.at(focus_mm=guess).paraxial
         guess = distance_mm + par.image_plane_z_mm - par.entrance_pupil_z_mm
     return guess
 
 
 def board_poses(
-    lens: Prescription,
-    par: ParaxialData,
+    system: OpticalSystem,
     target: Target,
     sensor: SensorModel,
     *,
@@ -125,7 +126,7 @@ def board_poses(
     from camval.trace.analysis import FieldError
 
     try:
-        truth = lens_truth(lens, par, sensor)
+        truth = lens_truth(system, sensor)
         wide, _ = needs_angle_model(truth, sensor)
     except FieldError:
         # no chief-ray mapping to place boards by (a lens that barely images the
@@ -142,7 +143,7 @@ def board_poses(
         target,
         count=count,
         distance_mm=distance_mm,
-        f_eq_mm=par.f_eq_mm,
+        f_eq_mm=system.paraxial.f_eq_mm,
         sensor_size_mm=sensor.size_mm,
         seed=seed,
         distance_spread=distance_spread,
@@ -152,7 +153,7 @@ def board_poses(
 
 
 def render_views(
-    lens: Prescription,
+    lens: Prescription | OpticalSystem,
     target: Target,
     *,
     sensor: SensorModel | None = None,
@@ -178,7 +179,9 @@ def render_views(
 
     Parameters
     ----------
-    lens : Prescription
+    lens : Prescription or OpticalSystem
+        A system keeps its setting where ``f_number`` or ``focus_mm`` is None
+        (a system focused at infinity is focused on the boards, as a lens file is).
     target : Target
     sensor : SensorModel, optional
         Default: 1280 x 960 pixels of 20 µm.
@@ -221,134 +224,239 @@ def render_views(
     progress : bool
         Progress on stderr.
     """
-    from camval import __version__
-
     sensor = sensor or SensorModel()
     exposure = exposure or ExposureSettings()
     for fmt in formats:
         if fmt not in FORMATS:
             raise RenderError(f"unknown image format {fmt!r}; use {', '.join(FORMATS)}")
     board = not isinstance(target, FlatField)
-    par0 = paraxial_analysis(lens, f_number=f_number, focus_mm=focus_mm)
-    distance = math.inf
-    if board:
-        distance = (
-            default_distance_mm(target, par0.f_eq_mm, sensor)
-            if distance_mm is None
-            else distance_mm
-        )
-    if focus_mm is None and board and math.isinf(par0.focus_mm):
-        # focus on the nominal board distance (unless the lens file sets a focus)
-        focus_mm = focus_for_distance(lens, distance, f_number=f_number)
-    par = paraxial_analysis(lens, f_number=f_number, focus_mm=focus_mm)
+    system, distance = _focused_on_scene(
+        system_of(lens, f_number=f_number, focus_mm=focus_mm),
+        target,
+        sensor,
+        distance_mm,
+        focus_given=focus_mm is not None,
+    )
     if board and poses is None:
         poses = board_poses(
-            lens,
-            par,
-            target,
-            sensor,
-            count=n_poses,
-            distance_mm=distance,
+            system, target, sensor, count=n_poses, distance_mm=distance, seed=seed,
             distance_spread=distance_spread,
-            seed=seed,
-        )
-    views_poses: list[Pose | None] = list(poses) if board else [None]
+        )  # fmt: skip
     choice = None
     if model == "auto":
-        from camval.scene.auto import choose_model
-
-        if tolerance_px is None:
-            raise RenderError(
-                "--model auto needs a tolerance: give tolerance_px (--tolerance-px T)"
-            )
-        points = np.concatenate([q.to_cam(target.corners_mm) for q in poses]) if board else None
-        choice = choose_model(
-            lens,
-            par,
-            sensor,
-            points,
-            tolerance_px=tolerance_px,
-            tolerance_ri=tolerance_ri,
-            target=target if board else None,
-            poses=poses if board else None,
-            spp=spp,
-            seed=seed,
-            truth=auto_truth,
+        choice = _auto_model(
+            system, target, sensor, poses, tolerance_px, tolerance_ri, spp, seed, auto_truth
         )
-        model = choice.model
-        # the chooser may raise the samples per pixel (never lowers them)
-        spp = choice.spp
+        model, spp = choice.model, choice.spp  # the chooser may raise spp, never lowers it
         if progress:
-            from tqdm import tqdm
-
-            tqdm.write(f"model auto: {choice.reason}", file=sys.stderr)
+            _say(f"model auto: {choice.reason}")
     # Fresnel through the traces: each ray carries its own transmittance
     per_ray_fresnel = exposure.transmittance == "fresnel" and model in ("geometric", "spectral")
     lens_model = make_model(
         model,
-        lens,
-        focus_mm=par.focus_mm,
-        f_number=f_number,
+        system,
         max_film_radius_mm=sensor.half_diagonal_mm * 1.001,
         fresnel=per_ray_fresnel,
     )
-    tau = 1.0 if per_ray_fresnel else exposure.tau(lens, par.wavelength_nm)
-    stop_fraction = par.stop_semi_diameter_mm / lens.surfaces[lens.stop_index].semi_diameter_mm
-    rng = np.random.default_rng(seed + 1) if noise else None
     out = None if out_dir is None else Path(out_dir)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    views, truth_views = [], []
-    bar = progress_bar(
-        len(views_poses), f"rendering {target.name} ({model})", enabled=progress, unit="view"
+    frames = _ViewRenderer(
+        system, model, lens_model, target, sensor, exposure, per_ray_fresnel, spp, seed, noise, out
     )
-    for k, pose in enumerate(views_poses):
+    views, truth_views = frames.render_all(list(poses) if board else [None], formats, progress)
+    truth = _truth_document(system, target, sensor, frames, model, choice, spp, truth_views)
+    if out is not None:
+        write_json(out / "truth.json", truth)
+    return RenderSet(views, truth, system.paraxial)
+
+
+def _say(line: str) -> None:
+    """Write a line to stderr between progress bars."""
+    from tqdm import tqdm
+
+    tqdm.write(line, file=sys.stderr)
+
+
+def _focused_on_scene(
+    system: OpticalSystem,
+    target: Target,
+    sensor: SensorModel,
+    distance_mm: float | None,
+    *,
+    focus_given: bool,
+) -> tuple[OpticalSystem, float]:
+    """Focus the system for the scene; return it and the boards' nominal distance (mm).
+
+    A board target without a focus given, on a lens focused at infinity, gets the
+    focus that images the nominal board distance sharp. A flat field's distance is
+    ``inf``.
+    """
+    if isinstance(target, FlatField):
+        return system, math.inf
+    distance = (
+        default_distance_mm(target, system.paraxial.f_eq_mm, sensor)
+        if distance_mm is None
+        else distance_mm
+    )
+    if not focus_given and math.isinf(system.focus_mm):
+        # focus on the nominal board distance (unless the lens file or the caller sets one)
+        system = system.at(focus_mm=focus_for_distance(system, distance))
+    return system, distance
+
+
+def _auto_model(
+    system: OpticalSystem,
+    target: Target,
+    sensor: SensorModel,
+    poses: list[Pose] | None,
+    tolerance_px: float | None,
+    tolerance_ri: float,
+    spp: int,
+    seed: int,
+    auto_truth: Literal["spectral", "geometric"],
+) -> Any:
+    """``model="auto"``: the rung and samples per pixel for this scene (a ``ModelChoice``)."""
+    from camval.scene.auto import choose_model
+
+    if tolerance_px is None:
+        raise RenderError("--model auto needs a tolerance: give tolerance_px (--tolerance-px T)")
+    board = not isinstance(target, FlatField)
+    points = np.concatenate([q.to_cam(target.corners_mm) for q in poses]) if board else None
+    return choose_model(
+        system,
+        sensor,
+        points,
+        tolerance_px=tolerance_px,
+        tolerance_ri=tolerance_ri,
+        target=target if board else None,
+        poses=poses if board else None,
+        spp=spp,
+        seed=seed,
+        truth=auto_truth,
+    )
+
+
+class _ViewRenderer:
+    """Renders, exposes and writes the views of one set with one exposure.
+
+    The exposure time, if automatic, is fixed on the first view (one exposure for
+    the whole set); the noise stream is one for the set (seeded).
+    """
+
+    def __init__(
+        self,
+        system: OpticalSystem,
+        model: str,
+        lens_model: Any,
+        target: Target,
+        sensor: SensorModel,
+        exposure: ExposureSettings,
+        per_ray_fresnel: bool,
+        spp: int,
+        seed: int,
+        noise: bool,
+        out: Path | None,
+    ) -> None:
+        p, par = system.prescription, system.paraxial
+        self.par, self.lens_model, self.target, self.sensor = par, lens_model, target, sensor
+        self.model_name = model
+        self.exposure, self.spp, self.seed, self.out = exposure, spp, seed, out
+        self.tau = 1.0 if per_ray_fresnel else exposure.tau(p, par.wavelength_nm)
+        self.stop_fraction = par.stop_semi_diameter_mm / p.surfaces[p.stop_index].semi_diameter_mm
+        self.rng = np.random.default_rng(seed + 1) if noise else None
+
+    def render_all(
+        self, poses: list[Pose | None], formats: tuple[str, ...], progress: bool
+    ) -> tuple[list[RenderedView], list[dict[str, Any]]]:
+        """Render every view (a flat field for a pose None); the views and their truth entries."""
+        label = f"rendering {self.target.name} ({self.model_name})"
+        bar = progress_bar(len(poses), label, enabled=progress, unit="view")
+        views, entries = [], []
+        for k, pose in enumerate(poses):
+            view, entry = self.render(k, pose, formats, progress)
+            views.append(view)
+            entries.append(entry)
+            bar.update(1)
+        bar.close()
+        return views, entries
+
+    def render(
+        self, k: int, pose: Pose | None, formats: tuple[str, ...], progress: bool
+    ) -> tuple[RenderedView, dict[str, Any]]:
+        """Render view ``k`` (a flat field for ``pose`` None); the view and its truth entry."""
+        par, sensor = self.par, self.sensor
         e = film_irradiance(
-            lens_model, par, target, pose, sensor, spp=spp, seed=seed * 1000 + k, progress=progress
+            self.lens_model,
+            par,
+            self.target,
+            pose,
+            sensor,
+            spp=self.spp,
+            seed=self.seed * 1000 + k,
+            progress=progress,
         )
-        bar.update(1)
         if k == 0:
-            # one exposure for the whole set, fixed on the first view if automatic
-            exposure = exposure.resolve_auto(e, sensor, tau=tau, wavelength_nm=par.wavelength_nm)
+            self.exposure = self.exposure.resolve_auto(
+                e, sensor, tau=self.tau, wavelength_nm=par.wavelength_nm
+            )
         dn, _ = expose(
             e,
             sensor,
-            exposure,
-            tau=tau,
+            self.exposure,
+            tau=self.tau,
             wavelength_nm=par.wavelength_nm,
-            stop_fraction=stop_fraction,
-            rng=rng,
+            stop_fraction=self.stop_fraction,
+            rng=self.rng,
         )
         corners = chief = None
         entry: dict[str, Any] = {}
         if pose is not None:
-            p_cam = pose.to_cam(target.corners_mm)
-            normal = np.broadcast_to(np.array([0.0, 0.0, 1.0]) @ pose.R.T, p_cam.shape)
-            pts = lens_from_cam(p_cam, par.entrance_pupil_z_mm)
-            n_lens = np.stack([normal[:, 0], -normal[:, 1], -normal[:, 2]], axis=-1)
-            chief_mm, cen_mm, found = image_points(lens_model, pts, normals_lens=n_lens)
-            corners = pixel_from_film(cen_mm, sensor)
-            chief = pixel_from_film(chief_mm, sensor)
-            entry = {
-                "T_cam_board": pose.T_cam_board.tolist(),
-                "corners_cam_mm": p_cam.tolist(),
-                "corners_px": _rows(corners),
-                "corners_chief_px": _rows(chief),
-                "corners_found": found.tolist(),
-            }
+            corners, chief, entry = self._corners(pose)
         name = f"view_{k:03d}" if pose is not None else "flat_000"
         files = {}
-        if out is not None:
+        if self.out is not None:
             for fmt in formats:
-                f = out / f"{name}.{fmt}"
+                f = self.out / f"{name}.{fmt}"
                 write_image(f, dn, fmt, sensor, irradiance=e)
                 files[fmt] = f.name
-        truth_views.append(
-            {"image": files.get(formats[0], f"{name}.{formats[0]}"), "files": files, **entry}
-        )
-        views.append(RenderedView(dn, e, pose, corners, chief))
-    bar.close()
-    truth = {
+        entry = {"image": files.get(formats[0], f"{name}.{formats[0]}"), "files": files, **entry}
+        return RenderedView(dn, e, pose, corners, chief), entry
+
+    def _corners(self, pose: Pose) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """Image the board corners (PSF centroid and chief ray, px); return them and their entry."""
+        p_cam = pose.to_cam(self.target.corners_mm)
+        normal = np.broadcast_to(np.array([0.0, 0.0, 1.0]) @ pose.R.T, p_cam.shape)
+        pts = lens_from_cam(p_cam, self.par.entrance_pupil_z_mm)
+        n_lens = np.stack([normal[:, 0], -normal[:, 1], -normal[:, 2]], axis=-1)
+        chief_mm, cen_mm, found = image_points(self.lens_model, pts, normals_lens=n_lens)
+        corners = pixel_from_film(cen_mm, self.sensor)
+        chief = pixel_from_film(chief_mm, self.sensor)
+        entry = {
+            "T_cam_board": pose.T_cam_board.tolist(),
+            "corners_cam_mm": p_cam.tolist(),
+            "corners_px": _rows(corners),
+            "corners_chief_px": _rows(chief),
+            "corners_found": found.tolist(),
+        }
+        return corners, chief, entry
+
+
+def _truth_document(
+    system: OpticalSystem,
+    target: Target,
+    sensor: SensorModel,
+    frames: _ViewRenderer,
+    model: str,
+    choice: Any,
+    spp: int,
+    truth_views: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """Build the set's ``truth.json`` (schema ``camval.truth/1``)."""
+    from camval import __version__
+
+    lens, par, exposure = system.prescription, system.paraxial, frames.exposure
+    return {
         "schema": "camval.truth/1",
         "camval_version": __version__,
         "lens": {"name": lens.name, "path": None if lens.path is None else str(lens.path)},
@@ -359,24 +467,21 @@ def render_views(
         "f_eq_mm": par.f_eq_mm,
         "entrance_pupil_z_mm": par.entrance_pupil_z_mm,
         "wavelength_nm": par.wavelength_nm,
-        "seed": seed,
+        "seed": frames.seed,
         "spp": spp,
-        "noise": noise,
+        "noise": frames.rng is not None,
         "image_size": [sensor.width_px, sensor.height_px],
         "pixel_pitch_mm": sensor.pixel_pitch_mm,
         "principal_point_px": list(sensor.principal_point_px),
         "sensor": {k: v for k, v in sensor.__dict__.items()},
         "exposure": {
             "exposure_time_s": exposure.exposure_time_s,
-            "transmittance": tau,
+            "transmittance": frames.tau,
             "flare_fraction": exposure.flare_fraction,
         },
         "target": _target_doc(target),
         "views": truth_views,
     }
-    if out is not None:
-        write_json(out / "truth.json", truth)
-    return RenderSet(views, truth, par)
 
 
 def _rows(a: np.ndarray) -> list[list[float | None]]:

@@ -12,6 +12,7 @@ from camval.trace.analysis import (
     relative_illumination,
 )
 from camval.trace.chief import ChiefRays, trace_chief_rays
+from camval.trace.system import OpticalSystem, from_paraxial, optical_system
 from camval.trace.tracer import (
     ALIVE,
     CLIPPED,
@@ -33,12 +34,15 @@ __all__ = [
     "DistortionCurve",
     "FieldError",
     "LensGeometry",
+    "OpticalSystem",
     "RelativeIllumination",
     "TraceError",
     "TraceResult",
     "distortion_curve",
+    "from_paraxial",
     "full_field_rad",
     "lens_geometry",
+    "optical_system",
     "pupil_irradiance",
     "relative_illumination",
     "trace_chief_rays",

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from camval.errors import CamvalError
-from camval.optics.paraxial import ParaxialData, paraxial_analysis
+from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
-from camval.trace.chief import max_chief_field_rad, trace_chief_rays
+from camval.trace.chief import trace_chief_rays
 from camval.trace.pupil import exit_pupil_bounds, rear_plane_rays, rear_plane_weight
+from camval.trace.system import OpticalSystem, reachable_field_rad, system_of
 from camval.trace.tracer import LensGeometry, lens_geometry, trace_rays
 
 __all__ = [
@@ -36,45 +37,26 @@ class FieldError(CamvalError, ValueError):
     """A field angle that no chief ray of the lens can reach."""
 
 
-def reachable_field_rad(par: ParaxialData, geometry: LensGeometry) -> float:
-    """Widest field whose chief ray reaches the image plane through the stop centre.
-
-    The chief rays of every field from the axis out to it reach the image plane:
-    the first gap in a scan from the axis ends the range, refined by bisection to
-    1e-9 of the widest angle that leaves the front of the lens. (A lens whose rear
-    elements clip chief rays that its front still passes, such as the telephoto at
-    a close focus, reaches far less than that angle.)
-    """
-    limit = max_chief_field_rad(geometry, par)
-    if limit <= 0:
-        return 0.0
-    fields = limit * np.linspace(0.0, 1.0, 801)
-    found = trace_chief_rays(geometry, par, fields).found
-    if found.all():
-        return float(limit)
-    first_gap = int(np.argmin(found))
-    if first_gap == 0:
-        return 0.0
-    lo, hi = float(fields[first_gap - 1]), float(fields[first_gap])
-    for _ in range(30):
-        mid = 0.5 * (lo + hi)
-        if trace_chief_rays(geometry, par, np.array([mid])).found[0]:
-            lo = mid
-        else:
-            hi = mid
-    return lo
-
-
-def full_field_rad(p: Prescription, par: ParaxialData, geometry: LensGeometry) -> float:
-    """Return the lens's full field (rad).
+def full_field_rad(
+    lens: Prescription | OpticalSystem,
+    par: ParaxialData | None = None,
+    geometry: LensGeometry | None = None,
+) -> float:
+    """Return the lens's full field (rad) at its setting.
 
     The design half field of the lens file (the field that fills the design image
     circle) where a chief ray reaches it; else, and for files without one, the
     widest field a chief ray reaches the image plane through the stop centre (the
     pbrt fisheye's clear apertures stop chief rays at about 74.7°, short of the
-    design's 77.95°).
+    design's 77.95°). ``full_field_rad(prescription, paraxial, geometry)``, the
+    form before :class:`OpticalSystem`, still works.
     """
-    limit = reachable_field_rad(par, geometry)
+    if par is None:
+        system = system_of(lens)
+        p, limit = system.prescription, system.reachable_field_rad
+    else:
+        p = lens
+        limit = reachable_field_rad(par, geometry or lens_geometry(p, par))
     if p.half_field_deg is not None:
         return min(math.radians(p.half_field_deg), limit)
     return limit
@@ -111,7 +93,7 @@ class DistortionCurve:
 
 
 def distortion_curve(
-    p: Prescription,
+    lens: Prescription | OpticalSystem,
     *,
     fields: int = 23,
     max_field_deg: float | None = None,
@@ -123,7 +105,8 @@ def distortion_curve(
 
     Parameters
     ----------
-    p : Prescription
+    lens : Prescription or OpticalSystem
+        A system keeps its setting where ``focus_mm`` or ``wavelength_nm`` is None.
     fields : int
         Number of evenly spaced fields from 0 to the full field.
     max_field_deg : float, optional
@@ -138,17 +121,17 @@ def distortion_curve(
     FieldError
         If a requested field is beyond what any chief ray reaches.
     """
-    par = paraxial_analysis(p, focus_mm=focus_mm, wavelength_nm=wavelength_nm)
-    g = lens_geometry(p, par)
+    system = system_of(lens, focus_mm=focus_mm, wavelength_nm=wavelength_nm)
+    p, par, g = system.prescription, system.paraxial, system.geometry
     if field_deg is None:
-        top = math.degrees(full_field_rad(p, par, g)) if max_field_deg is None else max_field_deg
+        top = math.degrees(full_field_rad(system)) if max_field_deg is None else max_field_deg
         field_deg = np.linspace(0.0, top, fields)
     theta = np.radians(np.asarray(field_deg, dtype=float))
     chief = trace_chief_rays(g, par, theta)
     ep_z = np.where(theta == 0, par.entrance_pupil_z_mm, chief.entrance_pupil_z_mm)
     if not np.all(chief.found):
         bad = np.degrees(theta[~chief.found])
-        limit = math.degrees(reachable_field_rad(par, g))
+        limit = math.degrees(system.reachable_field_rad)
         raise FieldError(
             f"{p.name}: no chief ray reaches the image plane at field {bad[0]:.4g}° "
             f"(the chief rays of this lens reach at most about {limit:.4g}°); "
@@ -240,7 +223,7 @@ class RelativeIllumination:
 
 
 def relative_illumination(
-    p: Prescription,
+    lens: Prescription | OpticalSystem,
     *,
     heights: int = 21,
     max_height_mm: float | None = None,
@@ -253,7 +236,8 @@ def relative_illumination(
 
     Parameters
     ----------
-    p : Prescription
+    lens : Prescription or OpticalSystem
+        A system keeps its setting where ``f_number`` or ``focus_mm`` is None.
     heights : int
         Number of evenly spaced image heights.
     max_height_mm : float, optional
@@ -265,10 +249,10 @@ def relative_illumination(
     seed : int
         Seed of the jittered pupil sampling.
     """
-    par = paraxial_analysis(p, f_number=f_number, focus_mm=focus_mm)
-    g = lens_geometry(p, par)
+    system = system_of(lens, f_number=f_number, focus_mm=focus_mm)
+    p, par, g = system.prescription, system.paraxial, system.geometry
     if max_height_mm is None:
-        theta = full_field_rad(p, par, g)
+        theta = full_field_rad(system)
         max_height_mm = float(trace_chief_rays(g, par, np.array([theta])).image_height_mm[0])
         if not math.isfinite(max_height_mm):
             # without this, every height is NaN and the axis looks dark ("is the stop open?")
@@ -318,7 +302,7 @@ class Spot:
 
 
 def spot(
-    p: Prescription,
+    lens: Prescription | OpticalSystem,
     field_deg: float,
     *,
     focus_mm: float | None = None,
@@ -336,8 +320,8 @@ def spot(
     from camval.optics.glass import LAMBDA_C_NM, LAMBDA_F_NM
     from camval.trace.chief import object_space_origin
 
-    par = paraxial_analysis(p, focus_mm=focus_mm, f_number=f_number, wavelength_nm=wavelength_nm)
-    g = lens_geometry(p, par)
+    system = system_of(lens, focus_mm=focus_mm, f_number=f_number, wavelength_nm=wavelength_nm)
+    p, par, g = system.prescription, system.paraxial, system.geometry
     theta = np.array([math.radians(field_deg)])
     chief = trace_chief_rays(g, par, theta)
     if not chief.found[0]:

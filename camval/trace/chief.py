@@ -18,6 +18,7 @@ the sphere intersection its precision and absolute tolerances in mm cannot be me
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -299,35 +300,59 @@ def chief_rays_toward(
         res = (u[:, 1] * d[:, 1] - u[:, 0] * d[:, 2]) / np.hypot(u[:, 0], u[:, 1])
         return np.where(ok, res, np.nan), o, d, ok
 
-    # start from the paraxial slope through the entrance pupil and iterate (secant)
-    # (the ray from the point toward the pupil descends: its angle is -θ)
-    phi_tab = np.linspace(-math.radians(89.0), math.radians(89.0), 2049)
-    o, d, ok = _from_stop(g, par, phi_tab, lam)
-    th_tab = np.arctan2(d[:, 1], d[:, 2])
-    good = ok & np.isfinite(th_tab)
-    order = np.argsort(th_tab[good])
-    phi = np.interp(-theta, th_tab[good][order], phi_tab[good][order])
-    f0, *_ = miss(phi)
-    phi1 = phi + 1e-6
-    for _ in range(30):
-        f1, *_ = miss(phi1)
-        done = ~(np.abs(f1) >= _CONVERGED_RAD)  # converged, or NaN (a dead ray)
-        if np.all(done):
-            break
-        dphi = phi1 - phi
-        slope = (f1 - f0) / np.where(dphi != 0, dphi, 1.0)
-        step_ok = ~done & (slope != 0) & np.isfinite(slope)
-        nxt = np.where(step_ok, phi1 - f1 / np.where(step_ok, slope, 1.0), phi1)
-        # a converged ray keeps its angle (secant steps on rounding noise wander)
-        phi = np.where(done, phi, phi1)
-        f0 = np.where(done, f0, f1)
-        phi1 = nxt
-    f1, o, d, ok = miss(phi1)
+    # start where the stop-side table puts the ray of the point's direction (the ray
+    # from the point toward the pupil descends: its angle is -θ), then secant steps
+    phi = _secant_roots(lambda phi: miss(phi)[0], _stop_angles_toward(g, par, -theta, lam))
+    f1, o, _d, ok = miss(phi)
     u = toward_point(o)
     direction = np.zeros_like(o)
     direction[:, 1:] = -u / np.hypot(u[:, 0], u[:, 1])[:, None]
     found = ok & (np.abs(f1) < _FOUND_RAD)
     return o - _LEAD_MM * direction, direction, found
+
+
+def _stop_angles_toward(
+    g: LensGeometry, par: ParaxialData, angle_rad: np.ndarray, lam: float
+) -> np.ndarray:
+    """Return the stop-side angles φ whose rays leave the front of the lens at ``angle_rad``.
+
+    Interpolated in a table of rays from the stop centre (φ within ±89°); ``angle_rad``
+    is the object-space ray's angle to the axis, ``atan2(d_y, d_z)`` toward the lens.
+    The start of :func:`chief_rays_toward`'s secant steps.
+    """
+    phi_tab = np.linspace(-math.radians(89.0), math.radians(89.0), 2049)
+    _o, d, ok = _from_stop(g, par, phi_tab, lam)
+    th_tab = np.arctan2(d[:, 1], d[:, 2])
+    good = ok & np.isfinite(th_tab)
+    order = np.argsort(th_tab[good])
+    return np.interp(angle_rad, th_tab[good][order], phi_tab[good][order])
+
+
+def _secant_roots(
+    f: Callable[[np.ndarray], np.ndarray], x: np.ndarray, *, first_step: float = 1e-6
+) -> np.ndarray:
+    """Return roots of the elementwise function ``f`` by secant steps from ``x`` (at most 30).
+
+    A lane stops once ``|f| < _CONVERGED_RAD`` (or ``f`` is NaN: a dead ray) and keeps
+    its value from then on; the others step on. The second point of the first secant
+    is ``x + first_step``.
+    """
+    f0 = f(x)
+    x1 = x + first_step
+    for _ in range(30):
+        f1 = f(x1)
+        done = ~(np.abs(f1) >= _CONVERGED_RAD)  # converged, or NaN (a dead ray)
+        if np.all(done):
+            break
+        dx = x1 - x
+        slope = (f1 - f0) / np.where(dx != 0, dx, 1.0)
+        step_ok = ~done & (slope != 0) & np.isfinite(slope)
+        nxt = np.where(step_ok, x1 - f1 / np.where(step_ok, slope, 1.0), x1)
+        # a converged lane keeps its value (secant steps on rounding noise wander)
+        x = np.where(done, x, x1)
+        f0 = np.where(done, f0, f1)
+        x1 = nxt
+    return x1
 
 
 def chief_rays_through_points(

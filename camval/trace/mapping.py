@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from camval.optics.paraxial import ParaxialData
-from camval.optics.prescription import Prescription
 from camval.sensor.spec import SensorModel
-from camval.trace.analysis import FieldError, distortion_curve, reachable_field_rad
+from camval.trace.analysis import FieldError, distortion_curve
 from camval.trace.chief import chief_rays_toward
-from camval.trace.tracer import ALIVE, LensGeometry, lens_geometry, trace_rays
+from camval.trace.system import OpticalSystem
+from camval.trace.tracer import ALIVE, LensGeometry, trace_rays
 
 __all__ = ["LensTruth", "NonCentrality", "lens_truth", "needs_angle_model", "non_centrality"]
 
@@ -92,21 +92,18 @@ def needs_angle_model(truth: LensTruth, sensor: SensorModel) -> tuple[bool, str]
 
 
 def lens_truth(
-    p: Prescription,
-    par: ParaxialData,
+    system: OpticalSystem,
     sensor: SensorModel,
     samples: int = 121,
     *,
     object_distance_mm: float | None = None,
-    reachable_rad: float | None = None,
 ) -> LensTruth:
     """Trace the chief-ray mapping out to the sensor's corner (or the lens's limit).
 
     Parameters
     ----------
-    p : Prescription
-    par : ParaxialData
-        Focus (image plane) and f-number.
+    system : OpticalSystem
+        The lens at its focus (image plane) and f-number.
     sensor : SensorModel
     samples : int
         Field angles from the axis to the widest.
@@ -114,23 +111,18 @@ def lens_truth(
         Scene points at this distance from the paraxial entrance pupil (mm, ``inf``
         allowed: any distance is handled as field and inverse distance); default:
         on the focused object plane (at infinity for an infinity focus).
-    reachable_rad : float, optional
-        The lens's widest chief-ray field at this setting, if already known
-        (:func:`camval.trace.analysis.reachable_field_rad`); traced otherwise.
     """
-    g = lens_geometry(p, par)
+    p, par, g = system.prescription, system.paraxial, system.geometry
     pitch = sensor.pixel_pitch_mm
     corner_mm = sensor.half_diagonal_mm
-    limit = reachable_field_rad(par, g) if reachable_rad is None else reachable_rad
+    limit = system.reachable_field_rad
     # the field at the sensor corner, from the paraxial estimate refined by the trace
     theta_corner = min(
         limit, math.atan(corner_mm / par.f_eq_mm) * 1.5 if par.f_eq_mm > 0 else limit
     )
     fields = np.linspace(0.0, math.degrees(theta_corner) * 0.999, samples)
     if object_distance_mm is None:
-        c = distortion_curve(
-            p, field_deg=fields, focus_mm=par.focus_mm, wavelength_nm=par.wavelength_nm
-        )
+        c = distortion_curve(system, field_deg=fields)
         h_mm, ep = c.image_height_mm, c.entrance_pupil_z_mm
     else:
         h_mm, ep = _mapping_at_distance(g, par, np.radians(fields), object_distance_mm)
@@ -200,8 +192,7 @@ class NonCentrality:
 
 
 def non_centrality(
-    p: Prescription,
-    par: ParaxialData,
+    system: OpticalSystem,
     sensor: SensorModel,
     points_cam_mm: np.ndarray,
     *,
@@ -215,8 +206,7 @@ def non_centrality(
 
     Parameters
     ----------
-    p : Prescription
-    par : ParaxialData
+    system : OpticalSystem
     sensor : SensorModel
     points_cam_mm : ndarray of shape (N, 3)
         Scene points in the camera frame (origin at the paraxial entrance pupil), mm.
@@ -229,10 +219,8 @@ def non_centrality(
     ref = float(np.median(dist))
     near, far = float(dist.min()), float(dist.max())
     inv = np.linspace(1 / near, 1 / far, max(2, distances)) if far > near else np.array([1 / ref])
-    # the reachable field depends on the setting only: traced once for all distances
-    limit = reachable_field_rad(par, lens_geometry(p, par))
-    maps = [lens_truth(p, par, sensor, object_distance_mm=1 / i, reachable_rad=limit) for i in inv]
-    ref_map = lens_truth(p, par, sensor, object_distance_mm=ref, reachable_rad=limit)
+    maps = [lens_truth(system, sensor, object_distance_mm=1 / i) for i in inv]
+    ref_map = lens_truth(system, sensor, object_distance_mm=ref)
     top = min(float(m.field_rad[-1]) for m in [*maps, ref_map])
     keep = field <= top
     # image height of every point at every traced distance, then linear in 1/D

@@ -21,7 +21,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from camval.backend import get_ops, to_numpy
+from camval.backend import ArrayOps, get_ops, to_numpy
 from camval.errors import CamvalError
 from camval.optics.paraxial import ParaxialData
 from camval.optics.prescription import Prescription
@@ -246,109 +246,212 @@ def trace_rays(
         raise TraceError(
             f"origin {tuple(origin.shape)} and direction {tuple(direction.shape)} must both be (..., 3)"
         )
+    n_media = _media_indices(ops, geometry, wavelength_nm, like=origin[..., 0])
+    same = geometry.same_medium
+    rays = _Rays.start(ops, origin, direction, fresnel)
+    for k in _surface_order(len(geometry.vertex_z_mm), toward, first_surface, last_surface):
+        n1, n2 = (n_media[k], n_media[k + 1]) if toward == "film" else (n_media[k + 1], n_media[k])
+        zl, slope = _meet_surface(ops, geometry, k, rays)
+        if same[k]:
+            continue
+        normal = _surface_normal(ops, geometry.curvature_per_mm[k], rays.x, rays.y, zl, slope)
+        _refract(ops, rays, normal, n1, n2, k)
+    if to_z_mm is not None:
+        _carry_to_plane(ops, rays, to_z_mm)
+    return rays.result(ops)
+
+
+@dataclass(slots=True)
+class _Rays:
+    """The rays between two surfaces of a trace (updated in place, surface by surface).
+
+    Attributes
+    ----------
+    x, y, z, dx, dy, dz : arrays of shape (...)
+        Position (lens frame, mm) and unit direction.
+    alive, status, died_at : arrays of shape (...)
+        As in :class:`TraceResult` (``died_at`` is its ``surface``).
+    transmittance : array of shape (...) or None
+        The Fresnel product so far, when asked for.
+    """
+
+    x: Any
+    y: Any
+    z: Any
+    dx: Any
+    dy: Any
+    dz: Any
+    alive: Any
+    status: Any
+    died_at: Any
+    transmittance: Any
+
+    @classmethod
+    def start(cls, ops: ArrayOps, origin: Any, direction: Any, fresnel: bool) -> _Rays:
+        """Return live rays at ``origin`` going ``direction`` (arrays of shape (..., 3))."""
+        x = origin[..., 0]
+        alive = ops.full_like(x, True, dtype=bool if ops.name == "numpy" else ops.xp.bool)
+        return cls(
+            x,
+            origin[..., 1],
+            origin[..., 2],
+            direction[..., 0],
+            direction[..., 1],
+            direction[..., 2],
+            alive,
+            ops.full_like(x, ALIVE, dtype=ops.int8()),
+            ops.full_like(x, -1, dtype=ops.int8()),
+            ops.full_like(x, 1.0) if fresnel else None,
+        )
+
+    def retire(self, ops: ArrayOps, newly: Any, ok: Any, reason: int, k: int) -> None:
+        """Mark the rays ``newly`` dead of ``reason`` at surface ``k``; keep alive those ``ok``."""
+        self.status = ops.where(newly, reason, self.status)
+        self.died_at = ops.where(newly, k, self.died_at)
+        self.alive = self.alive & ok
+
+    def result(self, ops: ArrayOps) -> TraceResult:
+        """Return the rays as a :class:`TraceResult`."""
+        return TraceResult(
+            origin=ops.stack_last([self.x, self.y, self.z]),
+            direction=ops.stack_last([self.dx, self.dy, self.dz]),
+            alive=self.alive,
+            status=self.status,
+            surface=self.died_at,
+            transmittance=self.transmittance,
+        )
+
+
+def _media_indices(
+    ops: ArrayOps, geometry: LensGeometry, wavelength_nm: float | Any, like: Any
+) -> tuple[Any, ...]:
+    """Index of each medium at the wavelength(s), checked: floats, or arrays ``like`` the rays.
+
+    Raises
+    ------
+    TraceError
+        For a wavelength that is not finite and > 0 nm.
+    """
     lam = np.asarray(to_numpy(wavelength_nm), dtype=float)
     if not (np.all(lam > 0) and np.all(np.isfinite(lam))):
         raise TraceError(f"wavelengths must be finite and > 0 nm, got {lam.min()} .. {lam.max()}")
     n_media = geometry.indices(lam if lam.ndim else float(lam))
     if lam.ndim:
-        n_media = tuple(ops.asarray(n, like=origin[..., 0]) for n in n_media)
-    same = geometry.same_medium
-    count = len(geometry.vertex_z_mm)
+        n_media = tuple(ops.asarray(n, like=like) for n in n_media)
+    return n_media
+
+
+def _surface_order(
+    count: int, toward: str, first_surface: int | None, last_surface: int | None
+) -> range:
+    """Return the 0-based surfaces a trace meets, in its order of travel (see :func:`trace_rays`)."""
     if toward == "film":
         first = 0 if first_surface is None else first_surface
         last = count - 1 if last_surface is None else last_surface
-        order = range(first, last + 1)
+        return range(first, last + 1)
+    first = count - 1 if first_surface is None else first_surface
+    last = 0 if last_surface is None else last_surface
+    return range(first, last - 1, -1)
+
+
+def _meet_surface(
+    ops: ArrayOps, geometry: LensGeometry, k: int, rays: _Rays
+) -> tuple[Any, tuple[Any, Any] | None]:
+    """Carry the rays to surface ``k``; mark those that miss it or fall outside its aperture.
+
+    A sphere is intersected by :func:`_sphere_root`: the nearest root ahead of the ray
+    on the vertex cap (``c z < 1``), the part of the sphere that is the lens surface. A
+    conic or even asphere refines the root on a start conic by Newton
+    (:func:`_asphere_hit`). Rays that miss keep their position (finite, never NaN).
+
+    Returns
+    -------
+    zl : array
+        z of the rays from the surface's vertex, mm.
+    slope : (G, R) arrays or None
+        An asphere's normal factors (see :func:`_asphere_hit`); None for a sphere.
+    """
+    zk = geometry.vertex_z_mm[k]
+    c = geometry.curvature_per_mm[k]
+    semi = geometry.semi_diameter_mm[k]
+    x, y, dx, dy, dz = rays.x, rays.y, rays.dx, rays.dy, rays.dz
+    pz = rays.z - zk
+    slope = None
+    if geometry.is_aspheric(k):
+        kk, coef = geometry.conic[k], geometry.asphere_coefficients[k]
+        x, y, zl, g_k, r_k, hit = _asphere_hit(
+            ops, x, y, pz, dx, dy, dz, c, kk, coef, semi, rays.alive
+        )
+        slope = (g_k, r_k)
     else:
-        first = count - 1 if first_surface is None else first_surface
-        last = 0 if last_surface is None else last_surface
-        order = range(first, last - 1, -1)
+        t, hit = _sphere_root(ops, x, y, pz, dx, dy, dz, c)
+        t = ops.where(hit, t, 0.0)
+        x, y, zl = x + t * dx, y + t * dy, pz + t * dz
+    rays.x, rays.y, rays.z = x, y, zl + zk
+    rays.retire(ops, rays.alive & ~hit, hit, MISSED, k)
 
-    x, y, z = origin[..., 0], origin[..., 1], origin[..., 2]
-    dx, dy, dz = direction[..., 0], direction[..., 1], direction[..., 2]
-    alive = ops.full_like(x, True, dtype=bool if ops.name == "numpy" else ops.xp.bool)
-    status = ops.full_like(x, ALIVE, dtype=ops.int8())
-    died_at = ops.full_like(x, -1, dtype=ops.int8())
-    transmittance = ops.full_like(x, 1.0) if fresnel else None
+    # Clip by the clear aperture
+    inside = x * x + y * y <= semi * semi
+    rays.retire(ops, rays.alive & ~inside, inside, CLIPPED, k)
+    return zl, slope
 
-    for k in order:
-        zk = geometry.vertex_z_mm[k]
-        c = geometry.curvature_per_mm[k]
-        semi = geometry.semi_diameter_mm[k]
-        n1, n2 = (n_media[k], n_media[k + 1]) if toward == "film" else (n_media[k + 1], n_media[k])
 
-        # Intersect the sphere c|p|^2 - 2 p_z = 0 (p from the vertex). Both roots in
-        # the stable form t1 = C / q, t2 = q / c with q = -B - sign(B) sqrt(B^2 - c C),
-        # B = c p.d - d_z, C = c |p|^2 - 2 p_z: exact for c = 0 and free of cancellation
-        # for huge radii. Keep the nearest root ahead of the ray on the vertex cap
-        # (c z < 1), the part of the sphere that is the lens surface. A conic or even
-        # asphere refines the root on a start conic by Newton (_asphere_hit).
-        pz = z - zk
-        asph = geometry.is_aspheric(k)
-        if asph:
-            kk, coef = geometry.conic[k], geometry.asphere_coefficients[k]
-            x, y, zl, g_k, r_k, hit = _asphere_hit(
-                ops, x, y, pz, dx, dy, dz, c, kk, coef, semi, alive
-            )
-        else:
-            t, hit = _sphere_root(ops, x, y, pz, dx, dy, dz, c)
-            t = ops.where(hit, t, 0.0)
-            x, y, zl = x + t * dx, y + t * dy, pz + t * dz
-        z = zl + zk
-        newly = alive & ~hit
-        status = ops.where(newly, MISSED, status)
-        died_at = ops.where(newly, k, died_at)
-        alive = alive & hit
+def _surface_normal(
+    ops: ArrayOps, c: float, x: Any, y: Any, zl: Any, slope: tuple[Any, Any] | None
+) -> tuple[Any, Any, Any]:
+    """Return the unit normal at the rays' hits (``zl`` from the vertex), facing the object side.
 
-        # Clip by the clear aperture
-        inside = x * x + y * y <= semi * semi
-        newly = alive & ~inside
-        status = ops.where(newly, CLIPPED, status)
-        died_at = ops.where(newly, k, died_at)
-        alive = alive & inside
-        if same[k]:
-            continue
+    A sphere's is ``(c x, c y, c zl - 1)``; an asphere's ``(G x, G y, -R) / |.|``, the
+    implicit surface's gradient (slope ``dz/dr = g r`` with ``g = G / R``).
+    """
+    if slope is None:
+        return c * x, c * y, c * zl - 1.0
+    g_k, r_k = slope
+    inv = 1.0 / ops.xp.sqrt(g_k * g_k * (x * x + y * y) + r_k * r_k)
+    return g_k * x * inv, g_k * y * inv, -r_k * inv
 
-        # Refract by Snell's law; the unit normal of the sphere is (c x, c y, c (z - zk) - 1),
-        # of an asphere (g x, g y, -1) / sqrt(1 + g² r²) with dz/dr = g r = (G / R) r
-        if asph:
-            # (G x, G y, -R) / |.|: the implicit surface's gradient (g = G / R)
-            inv = 1.0 / ops.xp.sqrt(g_k * g_k * (x * x + y * y) + r_k * r_k)
-            nx, ny, nz = g_k * x * inv, g_k * y * inv, -r_k * inv
-        else:
-            nx, ny, nz = c * x, c * y, c * zl - 1.0
-        cosi = -(nx * dx + ny * dy + nz * dz)
-        eta = n1 / n2
-        k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
-        newly = alive & (k2 < 0)
-        status = ops.where(newly, TIR, status)
-        died_at = ops.where(newly, k, died_at)
-        alive = alive & (k2 >= 0)
-        cost = ops.sqrt0(k2)
-        g = eta * cosi - ops.copysign(cost, cosi)
-        if fresnel:
-            # unpolarised Fresnel transmittance at this interface
-            ci = ops.xp.abs(cosi)
-            rs = (n1 * ci - n2 * cost) / (n1 * ci + n2 * cost)
-            rp = (n2 * ci - n1 * cost) / (n2 * ci + n1 * cost)
-            transmittance = ops.where(
-                alive, transmittance * (1.0 - 0.5 * (rs * rs + rp * rp)), transmittance
-            )
-        dx = ops.where(alive, eta * dx + g * nx, dx)
-        dy = ops.where(alive, eta * dy + g * ny, dy)
-        dz = ops.where(alive, eta * dz + g * nz, dz)
 
-    if to_z_mm is not None:
-        ok = alive & (dz != 0)
-        t = ops.where(ok, (to_z_mm - z) / ops.where(dz != 0, dz, 1.0), 0.0)
-        x, y, z = x + t * dx, y + t * dy, z + t * dz
-    return TraceResult(
-        origin=ops.stack_last([x, y, z]),
-        direction=ops.stack_last([dx, dy, dz]),
-        alive=alive,
-        status=status,
-        surface=died_at,
-        transmittance=transmittance,
-    )
+def _refract(
+    ops: ArrayOps, rays: _Rays, normal: tuple[Any, Any, Any], n1: Any, n2: Any, k: int
+) -> None:
+    """Refract the live rays at surface ``k`` by Snell's law in vector form, from index n1 to n2.
+
+    Rays totally internally reflected are marked TIR; the Fresnel transmittance, when
+    traced, takes this interface's factor.
+    """
+    nx, ny, nz = normal
+    dx, dy, dz = rays.dx, rays.dy, rays.dz
+    cosi = -(nx * dx + ny * dy + nz * dz)
+    eta = n1 / n2
+    k2 = 1.0 - eta * eta * (1.0 - cosi * cosi)
+    rays.retire(ops, rays.alive & (k2 < 0), k2 >= 0, TIR, k)
+    alive = rays.alive
+    cost = ops.sqrt0(k2)
+    g = eta * cosi - ops.copysign(cost, cosi)
+    if rays.transmittance is not None:
+        factor = _fresnel_transmittance(ops, cosi, cost, n1, n2)
+        rays.transmittance = ops.where(alive, rays.transmittance * factor, rays.transmittance)
+    rays.dx = ops.where(alive, eta * dx + g * nx, dx)
+    rays.dy = ops.where(alive, eta * dy + g * ny, dy)
+    rays.dz = ops.where(alive, eta * dz + g * nz, dz)
+
+
+def _fresnel_transmittance(ops: ArrayOps, cosi: Any, cost: Any, n1: Any, n2: Any) -> Any:
+    """Unpolarised Fresnel transmittance ``1 - (R_s + R_p) / 2`` of an uncoated interface.
+
+    ``cosi`` and ``cost`` are the cosines of the angles of incidence and refraction.
+    """
+    ci = ops.xp.abs(cosi)
+    rs = (n1 * ci - n2 * cost) / (n1 * ci + n2 * cost)
+    rp = (n2 * ci - n1 * cost) / (n2 * ci + n1 * cost)
+    return 1.0 - 0.5 * (rs * rs + rp * rp)
+
+
+def _carry_to_plane(ops: ArrayOps, rays: _Rays, to_z_mm: float) -> None:
+    """Carry the live rays on along their directions to the plane ``z = to_z_mm``."""
+    ok = rays.alive & (rays.dz != 0)
+    t = ops.where(ok, (to_z_mm - rays.z) / ops.where(rays.dz != 0, rays.dz, 1.0), 0.0)
+    rays.x, rays.y, rays.z = rays.x + t * rays.dx, rays.y + t * rays.dy, rays.z + t * rays.dz
 
 
 def _sphere_root(ops, x, y, pz, dx, dy, dz, c):

@@ -457,7 +457,7 @@ def test_a_write_that_fails_for_every_user_is_one_error_and_leaves_nothing(expor
 
 
 def test_a_rejected_write_leaves_no_partial_file(exported, tmp_path, monkeypatch):
-    import camval.lensfun.export as ex
+    import camval.lensfun.xml_writer as ex
 
     _, e, _ = exported
     out = tmp_path / "keep.xml"

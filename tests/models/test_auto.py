@@ -16,6 +16,7 @@ from camval.scene.auto import CornerPilot, choose_model
 from camval.scene.views import board_poses, default_distance_mm, focus_for_distance, render_views
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
+from camval.trace.system import from_paraxial
 from tests.conftest import tiny_render_args
 
 SENSOR = SensorModel(width_px=640, height_px=480, pixel_pitch_um=40.0)
@@ -26,7 +27,9 @@ def scene(name, count=4):
     p = load_lens(name)
     distance = default_distance_mm(BOARD, paraxial_analysis(p, f_number=8.0).f_eq_mm, SENSOR)
     par = paraxial_analysis(p, f_number=8.0, focus_mm=focus_for_distance(p, distance, f_number=8.0))
-    poses = board_poses(p, par, BOARD, SENSOR, count=count, distance_mm=distance, seed=3)
+    poses = board_poses(
+        from_paraxial(p, par), BOARD, SENSOR, count=count, distance_mm=distance, seed=3
+    )
     pts = np.concatenate([q.to_cam(BOARD.corners_mm) for q in poses])
     return p, par, poses, pts
 
@@ -62,7 +65,13 @@ def corners(p, par, poses, model, spp, seed=1):
 def test_the_choice_meets_its_tolerance_against_the_traced_reference(name, tolerance_px, expected):
     p, par, poses, pts = scene(name, count=2)
     choice = choose_model(
-        p, par, SENSOR, pts, tolerance_px=tolerance_px, target=BOARD, poses=poses, spp=16
+        from_paraxial(p, par),
+        SENSOR,
+        pts,
+        tolerance_px=tolerance_px,
+        target=BOARD,
+        poses=poses,
+        spp=16,
     )
     assert (choice.model, choice.spp) == (expected, 16), choice.reason
     chosen = choice.predictions[[q.model for q in choice.predictions].index(expected)]
@@ -85,7 +94,9 @@ def test_auto_raises_the_samples_where_the_sampling_noise_needs_them():
     # the double-Gauss at 1 px: only the traces are close enough, and at 4 samples
     # their corners scatter by more than the tolerance
     p, par, poses, pts = scene("dgauss.50mm", count=2)
-    choice = choose_model(p, par, SENSOR, pts, tolerance_px=1.0, target=BOARD, poses=poses, spp=4)
+    choice = choose_model(
+        from_paraxial(p, par), SENSOR, pts, tolerance_px=1.0, target=BOARD, poses=poses, spp=4
+    )
     assert choice.model in ("geometric", "spectral") and choice.spp > 4, choice.reason
     assert f"{choice.spp} spp, not 4" in choice.reason
     reference = corners(p, par, poses, "spectral", 128)
@@ -181,7 +192,7 @@ def test_looser_tolerance_never_picks_a_dearer_rung():
     p, par, _, pts = scene("dgauss.50mm", count=3)
     order = ["pinhole", "pinhole_dof", "thin", "thick", "mapped", "geometric", "spectral"]
     ranks = [
-        order.index(choose_model(p, par, SENSOR, pts, tolerance_px=t).model)
+        order.index(choose_model(from_paraxial(p, par), SENSOR, pts, tolerance_px=t).model)
         for t in (0.05, 0.5, 2.0, 20.0)
     ]
     assert ranks == sorted(ranks, reverse=True)
@@ -212,7 +223,7 @@ def test_the_truth_held_to_decides_which_trace_carries_the_colour():
     p, par, _, pts = scene("dgauss.50mm", count=2)
     colour = {}
     for truth in ("spectral", "geometric"):
-        c = choose_model(p, par, SENSOR, pts, tolerance_px=1.0, truth=truth)
+        c = choose_model(from_paraxial(p, par), SENSOR, pts, tolerance_px=1.0, truth=truth)
         colour[truth] = {q.model: q.position_px for q in c.predictions}
     # (by definition: the truth's own trace errs by nothing)
     assert colour["spectral"]["spectral"] == 0.0 == colour["geometric"]["geometric"]
@@ -249,4 +260,4 @@ def test_the_truth_held_to_decides_which_trace_carries_the_colour():
         moved = abs(colour["spectral"][rung] - colour["geometric"][rung])
         assert moved <= colour["spectral"]["geometric"] + 1e-9
     with pytest.raises(CamvalError, match="truth"):
-        choose_model(p, par, SENSOR, pts, tolerance_px=1.0, truth="mono")
+        choose_model(from_paraxial(p, par), SENSOR, pts, tolerance_px=1.0, truth="mono")

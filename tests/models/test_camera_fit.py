@@ -19,6 +19,7 @@ from camval.models.camera_fit import (
 from camval.optics import load_lens, paraxial_analysis
 from camval.sensor.spec import SensorModel
 from camval.trace.mapping import lens_truth
+from camval.trace.system import from_paraxial
 
 FULL_FRAME_6UM = SensorModel(width_px=6000, height_px=4000, pixel_pitch_um=6.0)
 NESTED = ["pinhole0", "pinhole_k1", "pinhole_k1k2", "pinhole5", "rational8", "thinprism12"]
@@ -81,7 +82,7 @@ def test_residuals_checked_independently(dgauss_table, fisheye_table, table_name
     }[table_name]
     m = table.model(model)
     p = load_lens(lens)
-    truth = lens_truth(p, paraxial_analysis(p), sensor, samples=961)
+    truth = lens_truth(from_paraxial(p, paraxial_analysis(p)), sensor, samples=961)
     rng = np.random.default_rng(7)
     uv = rng.uniform([0, 0], [sensor.width_px - 1, sensor.height_px - 1], size=(3000, 2))
     corners = np.array(

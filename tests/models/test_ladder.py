@@ -16,6 +16,7 @@ from camval.render.renderer import film_irradiance
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
 from camval.trace.chief import trace_chief_rays
+from camval.trace.system import from_paraxial
 from camval.trace.tracer import lens_geometry
 from tests.brute_force import brute_force_irradiance
 
@@ -163,7 +164,7 @@ def test_blended_blur_levels_match_the_exact_disk(radius_px):
 def test_spectral_nodes_share_the_image_plane_and_one_node_is_the_geometric_model():
     p = load_lens("achromat.100mm")
     par = paraxial_analysis(p, f_number=8.0, focus_mm=2000.0)
-    sm = spectral_model(p, par, max_film_radius_mm=5.0)
+    sm = spectral_model(from_paraxial(p, par), max_film_radius_mm=5.0)
     assert sum(sm.weights) == pytest.approx(1.0)
     assert all(m.image_plane_z_mm == pytest.approx(par.image_plane_z_mm) for m in sm.members)
     # the stop opening is the same at every node
@@ -185,7 +186,9 @@ def test_spectral_nodes_share_the_image_plane_and_one_node_is_the_geometric_mode
     assert np.all(photopic_weight(np.array([300.0, 800.0])) == 0.0)
     at_nodes = cie[np.searchsorted(lam, sm.wavelengths_nm)]
     assert np.allclose(sm.weights, at_nodes / at_nodes.sum(), rtol=1e-12, atol=0.0)
-    one = spectral_model(p, par, max_film_radius_mm=5.0, wavelengths_nm=(par.wavelength_nm,))
+    one = spectral_model(
+        from_paraxial(p, par), max_film_radius_mm=5.0, wavelengths_nm=(par.wavelength_nm,)
+    )
     geo = make_model("geometric", p, f_number=8.0, focus_mm=2000.0, max_film_radius_mm=5.0)
     film = np.array([[1.0, 2.0]])
     u = np.random.default_rng(0).random((16, 2))
@@ -202,7 +205,7 @@ def test_spectral_distortion_differs_by_the_lateral_colour():
     # that wavelength to the same (reference) image plane
     p = load_lens("singlet.bk7")
     par = paraxial_analysis(p, f_number=8.0)
-    sm = spectral_model(p, par, max_film_radius_mm=5.0)
+    sm = spectral_model(from_paraxial(p, par), max_film_radius_mm=5.0)
     mono = make_model("geometric", p, f_number=8.0, max_film_radius_mm=5.0)
     assert sm.wavelengths_nm[0] == 470.0 and sm.wavelengths_nm[-1] == 650.0
     theta = math.radians(5.0)

@@ -19,6 +19,7 @@ from camval.sensor.exposure import ExposureSettings, FocalPlaneShutter, LeafShut
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import load_target
 from camval.targets.poses import Pose, load_poses
+from camval.trace.system import from_paraxial
 from tests.brute_force import brute_force_irradiance
 
 SMALL = SensorModel(width_px=320, height_px=240, pixel_pitch_um=80.0)
@@ -544,8 +545,8 @@ def test_wide_lens_boards_are_placed_by_field_out_to_the_image_circle():
     sensor = SensorModel()
     board = load_target("checkerboard_9x6_60mm")
     par = paraxial_analysis(p, f_number=8.0, focus_mm=500.0)
-    poses = board_poses(p, par, board, sensor, count=9, distance_mm=500.0, seed=2)
-    truth = lens_truth(p, par, sensor)
+    poses = board_poses(from_paraxial(p, par), board, sensor, count=9, distance_mm=500.0, seed=2)
+    truth = lens_truth(from_paraxial(p, par), sensor)
     circle_px = truth.height_px[-1]
     widest = []
     for k, q in enumerate(poses):
@@ -583,7 +584,9 @@ def test_a_window_renders_exactly_those_pixels_of_the_whole_image(rung, fused):
     focus = focus_for_distance(p, 1.3 * distance, f_number=2.8)
     par = paraxial_analysis(p, f_number=2.8, focus_mm=focus)
     m = make_model(rung, p, focus_mm=focus, f_number=2.8, max_film_radius_mm=16.1)
-    pose = board_poses(p, par, board, sensor, count=1, distance_mm=distance, seed=3)[0]
+    pose = board_poses(from_paraxial(p, par), board, sensor, count=1, distance_mm=distance, seed=3)[
+        0
+    ]
     whole = film_irradiance(m, par, board, pose, sensor, spp=16, seed=4, fused=fused)
     window = film_irradiance(
         m, par, board, pose, sensor, spp=16, seed=4, fused=fused, window_px=(37, 21, 30, 25)

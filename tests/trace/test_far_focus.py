@@ -28,6 +28,7 @@ from camval.sensor.spec import SensorModel
 from camval.trace.analysis import distortion_curve, full_field_rad, relative_illumination, spot
 from camval.trace.chief import chief_rays_toward, trace_chief_rays
 from camval.trace.mapping import lens_truth
+from camval.trace.system import from_paraxial
 from camval.trace.tracer import lens_geometry
 from camval.validate.run import check_model
 
@@ -181,11 +182,11 @@ def test_chief_rays_toward_points_use_a_relative_criterion(lens):
 def test_lens_truth_at_far_focus(lens):
     p, inf = lens
     f = inf.efl_mm
-    ref = lens_truth(p, inf, SENSOR)
+    ref = lens_truth(from_paraxial(p, inf), SENSOR)
     radii = np.linspace(0.0, ref.height_px[-1], 200)[1:-1]
     for d in distances(f):
         par = paraxial_analysis(p, focus_mm=d)
-        t = lens_truth(p, par, SENSOR)
+        t = lens_truth(from_paraxial(p, par), SENSOR)
         assert len(t.field_rad) == len(ref.field_rad) and t.covers_sensor == ref.covers_sensor
         # f_eq and the traced fields (which end at the sensor corner) grow by |m| / m_p
         grow = 1.5 * f / d / inf.pupil_magnification
@@ -201,10 +202,10 @@ def test_mapping_at_far_object_distances_launches_rays_at_the_lens(lens):
     # infinity map as the pupil's parallax, ∝ 1/D; rays from points 1e8 mm away used
     # to land 0.05 px off on the fisheye (sphere intersections far from the lens)
     p, inf = lens
-    ref = lens_truth(p, inf, SENSOR)
+    ref = lens_truth(from_paraxial(p, inf), SENSOR)
     shift = {}
     for d in (1e8, 1e10, 1e15, math.inf):
-        t = lens_truth(p, inf, SENSOR, object_distance_mm=d)
+        t = lens_truth(from_paraxial(p, inf), SENSOR, object_distance_mm=d)
         assert len(t.height_px) == len(ref.height_px)
         shift[d] = t.height_px - ref.height_px
     big = np.argmax(np.abs(shift[1e8]))
@@ -324,7 +325,9 @@ def test_cli_at_far_focus_exits_0_with_the_infinity_numbers(focus, capsys, tmp_p
     # a claim that passes (the focal error of the helper's claim alone fails)
     doc = json.loads(path.read_text())
     doc.update(fx=inf.f_eq_mm / 0.02, fy=inf.f_eq_mm / 0.02, cx=639.5, cy=479.5)
-    truth = lens_truth(p, inf, SensorModel(width_px=1280, height_px=960, pixel_pitch_um=20.0))
+    truth = lens_truth(
+        from_paraxial(p, inf), SensorModel(width_px=1280, height_px=960, pixel_pitch_um=20.0)
+    )
     keep = (truth.height_px <= 800) & (truth.field_rad > 0)
     t, r = np.tan(truth.field_rad[keep]), truth.height_px[keep]
     fpx = truth.f_eq_px
@@ -341,7 +344,7 @@ def test_relative_illumination_names_a_missing_full_field_chief_ray(monkeypatch)
     # open?": the full field's chief ray was lost and every image height became NaN
     import camval.trace.analysis as analysis
 
-    monkeypatch.setattr(analysis, "full_field_rad", lambda p, par, g: math.radians(80.0))
+    monkeypatch.setattr(analysis, "full_field_rad", lambda *lens: math.radians(80.0))
     with pytest.raises(analysis.FieldError, match="full field 80°"):
         relative_illumination(load_lens("dgauss.50mm"), heights=3, samples=8)
 
@@ -371,7 +374,9 @@ def test_render_truth_of_far_scene_points_tends_to_the_infinity_image(lens):
     at_inf = trace_rays(
         g, o, d, wavelength_nm=inf.wavelength_nm, to_z_mm=inf.image_plane_z_mm
     ).origin[:, 1]
-    model = geometric_model(p, inf, max_film_radius_mm=1.2 * float(np.max(np.abs(at_inf))))
+    model = geometric_model(
+        from_paraxial(p, inf), max_film_radius_mm=1.2 * float(np.max(np.abs(at_inf)))
+    )
     chief = {}
     for dist in (1e12, 1e15):
         pts = np.stack(

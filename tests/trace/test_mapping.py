@@ -15,6 +15,7 @@ from camval.targets.definitions import load_target
 from camval.trace.analysis import distortion_curve
 from camval.trace.chief import chief_rays_through_points
 from camval.trace.mapping import lens_truth, needs_angle_model, non_centrality
+from camval.trace.system import from_paraxial
 from camval.trace.tracer import lens_geometry
 
 SENSOR = SensorModel()
@@ -24,9 +25,9 @@ SENSOR = SensorModel()
 def test_far_points_give_the_infinity_mapping(name, rel):
     p = load_lens(name)
     par = paraxial_analysis(p, f_number=8.0)
-    at_infinity = lens_truth(p, par, SENSOR)
+    at_infinity = lens_truth(from_paraxial(p, par), SENSOR)
     distance = 1e6
-    far = lens_truth(p, par, SENSOR, object_distance_mm=distance)
+    far = lens_truth(from_paraxial(p, par), SENSOR, object_distance_mm=distance)
     n = min(len(far.height_px), len(at_infinity.height_px))
     assert n > 100
     # parallax of the moving pupil: the chief ray from a point at D and field θ
@@ -50,9 +51,9 @@ def test_far_points_give_the_infinity_mapping(name, rel):
 def test_points_on_the_focused_plane_match_the_plane_mapping_near_the_axis():
     p = load_lens("dgauss.50mm")
     par = paraxial_analysis(p, f_number=8.0, focus_mm=focus_for_distance(p, 700.0, f_number=8.0))
-    plane = lens_truth(p, par, SENSOR)
+    plane = lens_truth(from_paraxial(p, par), SENSOR)
     # at small fields a sphere of radius D and the plane at D coincide
-    sphere = lens_truth(p, par, SENSOR, object_distance_mm=700.0)
+    sphere = lens_truth(from_paraxial(p, par), SENSOR, object_distance_mm=700.0)
     small = plane.field_rad < math.radians(3.0)
     assert np.max(np.abs(sphere.height_px[small] - plane.height_px[small])) < 1e-3
 
@@ -77,10 +78,10 @@ def test_non_centrality_falls_as_one_over_distance():
     p = load_lens("fisheye.10mm")
     board = load_target("checkerboard_9x6_60mm")
     par = paraxial_analysis(p, f_number=8.0, focus_mm=focus_for_distance(p, 300.0, f_number=8.0))
-    poses = board_poses(p, par, board, SENSOR, count=9, distance_mm=300.0, seed=1)
+    poses = board_poses(from_paraxial(p, par), board, SENSOR, count=9, distance_mm=300.0, seed=1)
     pts = np.concatenate([q.to_cam(board.corners_mm) for q in poses])
-    near = non_centrality(p, par, SENSOR, pts)
-    far = non_centrality(p, par, SENSOR, 2 * pts)
+    near = non_centrality(from_paraxial(p, par), SENSOR, pts)
+    far = non_centrality(from_paraxial(p, par), SENSOR, 2 * pts)
     assert near.distance_range_mm[0] < near.reference_distance_mm < near.distance_range_mm[1]
     assert far.reference_distance_mm == pytest.approx(2 * near.reference_distance_mm)
     # every distance doubled at the same fields: the shift, ∝ Δ (1/D - 1/D_ref), halves
@@ -94,13 +95,13 @@ def test_a_lens_with_its_stop_in_front_is_central():
     p = load_lens("singlet.bk7")
     par = paraxial_analysis(p, f_number=8.0, focus_mm=1000.0)
     pts = np.array([[0.0, 0.0, 500.0], [60.0, 20.0, 900.0], [-80.0, 40.0, 1500.0]])
-    nc = non_centrality(p, par, SENSOR, pts)
-    assert lens_truth(p, par, SENSOR).entrance_pupil_shift_mm < 1e-9
+    nc = non_centrality(from_paraxial(p, par), SENSOR, pts)
+    assert lens_truth(from_paraxial(p, par), SENSOR).entrance_pupil_shift_mm < 1e-9
     assert nc.max_px < 1e-6
 
 
 def test_angle_model_needed_for_the_fisheye_only():
     for name, wide in (("dgauss.50mm", False), ("fisheye.10mm", True)):
         p = load_lens(name)
-        truth = lens_truth(p, paraxial_analysis(p), SENSOR)
+        truth = lens_truth(from_paraxial(p, paraxial_analysis(p)), SENSOR)
         assert needs_angle_model(truth, SENSOR)[0] is wide

@@ -9,6 +9,7 @@ import pytest
 from camval.optics import load_lens, paraxial_analysis
 from camval.report.writer import render_html
 from camval.sensor.spec import SensorModel
+from camval.trace.system import from_paraxial
 from camval.validate.run import CALIBRATED_FAMILIES, choose_camera_model
 
 # validate's default sensor
@@ -18,7 +19,7 @@ SENSOR = SensorModel(width_px=1280, height_px=960, pixel_pitch_um=20.0)
 def _choose(name: str, **kw):
     p = load_lens(name)
     par = paraxial_analysis(p, f_number=8.0)
-    return choose_camera_model(p, par, SENSOR, **kw)
+    return choose_camera_model(from_paraxial(p, par), SENSOR, **kw)
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,7 @@ import pytest
 
 from camval.cli import main
 from camval.report.writer import build_report, write_report
+from camval.trace.system import from_paraxial
 from camval.validate.run import check_model, validate
 from camval.validate.tolerances import DEFAULT_TOLERANCES
 
@@ -246,7 +247,7 @@ def test_check_model_tolerances_hold_at_their_edges(tmp_path):
     w, h, pitch = 1280, 960, 0.02
     p = load_lens("dgauss.50mm")
     sensor = SensorModel(width_px=w, height_px=h, pixel_pitch_um=1000 * pitch)
-    truth = lens_truth(p, paraxial_analysis(p, focus_mm=None, f_number=None), sensor)
+    truth = lens_truth(from_paraxial(p, paraxial_analysis(p, focus_mm=None, f_number=None)), sensor)
     f, (cu, cv) = truth.f_eq_px, truth.principal_point_px
     keep = (truth.height_px <= 800) & (truth.field_rad > 0)
     t, r_true = np.tan(truth.field_rad[keep]), truth.height_px[keep]

@@ -1,0 +1,233 @@
+"""What a calibration is given and gives: camera models, intrinsics, per-view results.
+
+The data types every calibrator shares (OpenCV's, :mod:`camval.calibrate.opencv`,
+and camval's own, :mod:`camval.calibrate.torch_solver`); they are also importable
+from :mod:`camval.calibrate.opencv`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from camval.errors import CamvalError
+
+__all__ = [
+    "CAMERA_MODELS",
+    "CalibrationError",
+    "CalibrationResult",
+    "CameraIntrinsics",
+    "CameraModel",
+    "InitialIntrinsics",
+    "ViewResult",
+]
+
+CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"]
+CAMERA_MODELS = ("pinhole5", "rational8", "thinprism12", "fisheye", "omnidir")
+_INTRINSIC_NAMES = [
+    "fx",
+    "fy",
+    "cx",
+    "cy",
+    "k1",
+    "k2",
+    "p1",
+    "p2",
+    "k3",
+    "k4",
+    "k5",
+    "k6",
+    "s1",
+    "s2",
+    "s3",
+    "s4",
+    "tx",
+    "ty",
+]
+_N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4, "omnidir": 4}
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """A camera model to hold against the lens.
+
+    Attributes
+    ----------
+    camera_model : str
+        ``pinhole5``, ``rational8``, ``thinprism12`` (any OpenCV Brown-Conrady
+        length), ``fisheye`` or ``omnidir``.
+    K : ndarray of shape (3, 3)
+    dist : ndarray of shape (D,)
+    image_size : (width, height)
+    xi : float or None
+        Omnidirectional model parameter.
+    """
+
+    camera_model: str
+    K: np.ndarray
+    dist: np.ndarray
+    image_size: tuple[int, int]
+    xi: float | None = None
+
+
+@dataclass(frozen=True)
+class InitialIntrinsics:
+    """A starting point for a calibration (another tool's model, read with ``read_camera``).
+
+    Attributes
+    ----------
+    K : ndarray of shape (3, 3)
+        Camera matrix, px, pixel centres at integers.
+    dist : ndarray of shape (D,)
+        Distortion in OpenCV's order; padded with zeros or cut to the family's length.
+    xi : float or None
+        Mei's ξ (``omnidir``).
+    """
+
+    K: np.ndarray
+    dist: np.ndarray
+    xi: float | None = None
+
+    def dist_for(self, camera_model: str) -> np.ndarray:
+        """Return the distortion vector sized for ``camera_model`` (zeros past the guess's terms)."""
+        d = np.zeros(_N_DIST[camera_model])
+        src = np.asarray(self.dist, float).ravel()[: len(d)]
+        d[: len(src)] = src
+        return d
+
+
+class CalibrationError(CamvalError, RuntimeError):
+    """A calibration that cannot be done: too few views, all views fronto-parallel."""
+
+
+@dataclass(frozen=True)
+class ViewResult:
+    """One image in a calibration.
+
+    Attributes
+    ----------
+    image : str
+    found : bool
+    rms_px : float or None
+        Reprojection RMS of the view (None when the board was not found).
+    reason : str
+        Why not found, why the view was dropped, or why it is an outlier.
+    outlier : bool
+        RMS above three times the median of the views.
+    dropped_corners : tuple of int
+        Corners (board indices) dropped as outliers before the final solve.
+    square_px, sharpness_px : float or None
+        The detection's imaged square size and edge width (see
+        :class:`~camval.detect.checkerboard.Detection`).
+    accuracy_path : str
+        Which detection path produced the corners (a key of
+        :data:`~camval.detect.checkerboard.ACCURACY_PATHS`; ``""`` when not found).
+    """
+
+    image: str
+    found: bool
+    rms_px: float | None
+    reason: str = ""
+    outlier: bool = False
+    dropped_corners: tuple[int, ...] = ()
+    square_px: float | None = None
+    sharpness_px: float | None = None
+    accuracy_path: str = ""
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """A calibrated camera.
+
+    Attributes
+    ----------
+    camera_model : str
+        ``pinhole5``, ``rational8``, ``thinprism12`` or ``fisheye``.
+    image_size : tuple of int
+        (width, height).
+    K : ndarray of shape (3, 3)
+    dist : ndarray of shape (D,)
+        OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6 [s1 s2 s3 s4]]), the fisheye's
+        (k1 k2 k3 k4), or the omnidirectional model's (k1 k2 p1 p2).
+    xi : float or None
+        The omnidirectional (Mei) model's mirror parameter ξ.
+    rms_px : float
+        Reprojection RMS over every corner.
+    std : dict of str to float
+        Standard deviation of each intrinsic parameter (empty for fisheye, which
+        OpenCV does not report).
+    views : list of ViewResult
+    rvecs, tvecs : list of ndarray of shape (3,)
+        Pose of each found view (board to camera, mm).
+    solver : str
+    xi : float or None
+    notes : tuple of str
+        What was dropped (views, corners) and why, one line each.
+    """
+
+    camera_model: str
+    image_size: tuple[int, int]
+    K: np.ndarray
+    dist: np.ndarray
+    rms_px: float
+    std: dict[str, float]
+    views: list[ViewResult]
+    rvecs: list[np.ndarray] = field(repr=False)
+    tvecs: list[np.ndarray] = field(repr=False)
+    solver: str = "opencv"
+    xi: float | None = None
+    notes: tuple[str, ...] = ()
+
+    @property
+    def fx(self) -> float:
+        """Focal length in x, px."""
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        """Focal length in y, px."""
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        """Principal point x, px."""
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        """Principal point y, px."""
+        return float(self.K[1, 2])
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON document (the ``camval calibrate --json`` keys)."""
+        return {
+            "solver": self.solver,
+            "camera_model": self.camera_model,
+            "image_size": list(self.image_size),
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "camera_matrix": self.K.tolist(),
+            "dist": self.dist.tolist(),
+            "rms_px": self.rms_px,
+            "xi": self.xi,
+            "std": self.std,
+            "notes": list(self.notes),
+            "views": [
+                {
+                    "image": v.image,
+                    "found": v.found,
+                    "rms_px": v.rms_px,
+                    "reason": v.reason,
+                    "outlier": v.outlier,
+                    "dropped_corners": list(v.dropped_corners),
+                    "square_px": v.square_px,
+                    "sharpness_px": v.sharpness_px,
+                    "accuracy_path": v.accuracy_path,
+                }
+                for v in self.views
+            ],
+        }

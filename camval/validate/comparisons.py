@@ -1,0 +1,361 @@
+"""The comparisons of a validation: a camera model against the prescription's truth.
+
+Each :class:`Comparison` is one checked quantity with its tolerance and verdict;
+:class:`LensValidation` holds those of one lens. The builders here compare a
+camera model (calibrated or claimed) with the prescription-derived truth
+(:class:`camval.trace.mapping.LensTruth`), a measured falloff with the traced
+relative illumination, and a calibration's reprojection error with its budget.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from camval.calibrate.opencv import CalibrationResult
+from camval.sensor.spec import SensorModel
+from camval.targets.definitions import Checkerboard
+from camval.trace.analysis import relative_illumination
+from camval.trace.mapping import LensTruth
+from camval.trace.system import OpticalSystem
+from camval.validate.compare import (
+    CameraIntrinsics,
+    comparison_spread,
+    distortion_mapping_difference,
+    projection_difference,
+)
+
+__all__ = [
+    "Comparison",
+    "LensValidation",
+    "covariance_or_none",
+    "falloff_comparison",
+    "model_comparisons",
+    "noise_limited",
+    "reprojection_comparison",
+    "residual_vectors",
+]
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One checked quantity.
+
+    Attributes
+    ----------
+    name : str
+    value : float
+    tolerance : float
+    unit : str
+    passed : bool
+    detail : str
+    noise_sigma : float or None
+        The standard deviation that calibration noise alone gives this value (same
+        unit), from the calibration's covariance; None for a claimed model. A
+        calibrated comparison passes within ``tolerance = max(default, 3 noise_sigma)``.
+    """
+
+    name: str
+    value: float
+    tolerance: float
+    unit: str
+    passed: bool
+    detail: str = ""
+    noise_sigma: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        value = self.value if math.isfinite(self.value) else None
+        return {
+            "name": self.name,
+            "value": value,
+            "tolerance": self.tolerance,
+            "unit": self.unit,
+            "passed": self.passed,
+            "detail": self.detail,
+            "noise_sigma": self.noise_sigma,
+        }
+
+
+@dataclass(frozen=True)
+class LensValidation:
+    """The validation of one lens.
+
+    Attributes
+    ----------
+    lens : str
+    passed : bool
+    comparisons : list of Comparison
+    settings : dict
+        Inputs (with file hashes), model, seed, sensor.
+    data : dict
+        Curves and maps for the report's plots (JSON-ready).
+    """
+
+    lens: str
+    passed: bool
+    comparisons: list[Comparison]
+    settings: dict[str, Any]
+    data: dict[str, Any] = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form."""
+        return {
+            "lens": self.lens,
+            "passed": self.passed,
+            "settings": self.settings,
+            "comparisons": [c.as_dict() for c in self.comparisons],
+            "data": self.data,
+        }
+
+
+def noise_limited(
+    name: str,
+    value: float,
+    tolerance: float,
+    sigma: float | None,
+    unit: str,
+    detail: str,
+) -> Comparison:
+    """Build a comparison that passes within its tolerance or three noise sigmas, if larger."""
+    limit = tolerance if sigma is None else max(tolerance, 3 * sigma)
+    if sigma is not None and limit > tolerance:
+        note = (
+            f"calibration noise alone gives σ {sigma:.3g} {unit}: the limit is 3σ, "
+            f"these views cannot resolve {tolerance:g} {unit}"
+        )
+        detail = f"{detail}; {note}" if detail else note
+    return Comparison(name, value, limit, unit, value <= limit, detail, sigma)
+
+
+def covariance_or_none(
+    cal: CalibrationResult, dets: list[Any], corners_mm: np.ndarray
+) -> np.ndarray | None:
+    """Return the intrinsics' covariance (:func:`~camval.calibrate.covariance.intrinsic_covariance`).
+
+    None for the omnidirectional model, which it does not cover: its comparisons
+    then hold to their tolerances alone.
+    """
+    from camval.calibrate.covariance import intrinsic_covariance
+
+    if cal.camera_model == "omnidir":
+        return None
+    return intrinsic_covariance(cal, dets, corners_mm)
+
+
+def model_comparisons(
+    cam: CameraIntrinsics,
+    truth: LensTruth,
+    sensor: SensorModel,
+    tol: dict[str, float],
+    std: dict[str, float] | None,
+    covariance: np.ndarray | None = None,
+) -> tuple[list[Comparison], dict[str, Any]]:
+    """Compare a camera model with the prescription-derived truth.
+
+    ``std`` (per intrinsic) and ``covariance`` (of ``fx, fy, cx, cy, dist...``)
+    are a calibration's; with them each comparison passes within its tolerance
+    or three standard deviations of what calibration noise alone gives it, if
+    larger (a difference the views cannot resolve is not the model's). A claimed
+    model has neither.
+
+    Returns
+    -------
+    comparisons : list of Comparison
+        Focal lengths, principal point, distortion mapping and projection.
+    data : dict
+        The distortion curves and the projection-difference vectors (the report's plots).
+    """
+    out = _focal_and_centre(cam, truth, tol, std)
+    mapping, data = _mapping_comparisons(cam, truth, sensor, tol, covariance)
+    return out + mapping, data
+
+
+def _focal_and_centre(
+    cam: CameraIntrinsics,
+    truth: LensTruth,
+    tol: dict[str, float],
+    std: dict[str, float] | None,
+) -> list[Comparison]:
+    """Compare the focal lengths with ``f_eq / pitch``, the principal point with the axis."""
+    out: list[Comparison] = []
+    f_true = truth.f_eq_px
+    # Mei's omnidirectional model images near the axis with fx / (1 + xi)
+    scale = 1.0 + cam.xi if cam.camera_model == "omnidir" and cam.xi is not None else 1.0
+    for axis, value in (("fx", cam.K[0, 0] / scale), ("fy", cam.K[1, 1] / scale)):
+        err = 100 * abs(value / f_true - 1)
+        sigma_pct = 100 * std[axis] / scale / f_true if std and axis in std else None
+        extra = f" ± {std[axis]:.3g}" if std and axis in std else ""
+        out.append(
+            noise_limited(
+                f"focal_length_{axis}",
+                err,
+                tol["focal_length_pct"],
+                sigma_pct,
+                "%",
+                f"{axis}{' / (1 + xi)' if scale != 1.0 else ''} {value:.3f}{extra} px "
+                f"against f_eq / pitch {f_true:.3f} px",
+            )
+        )
+    cu, cv = truth.principal_point_px
+    dpp = math.hypot(cam.K[0, 2] - cu, cam.K[1, 2] - cv)
+    sigma_pp = math.hypot(std.get("cx", 0.0), std.get("cy", 0.0)) if std else None
+    out.append(
+        noise_limited(
+            "principal_point",
+            dpp,
+            tol["principal_point_px"],
+            sigma_pp,
+            "px",
+            f"({cam.K[0, 2]:.2f}, {cam.K[1, 2]:.2f}) against the axis at ({cu:.2f}, {cv:.2f})",
+        )
+    )
+    return out
+
+
+def _mapping_comparisons(
+    cam: CameraIntrinsics,
+    truth: LensTruth,
+    sensor: SensorModel,
+    tol: dict[str, float],
+    covariance: np.ndarray | None,
+) -> tuple[list[Comparison], dict[str, Any]]:
+    """Compare the radial mapping and the 2-D projection with the real chief rays; plot data."""
+    r_max = sensor.half_diagonal_mm / sensor.pixel_pitch_mm
+    th, r_true, r_model = distortion_mapping_difference(cam, truth, r_max)
+    d = r_model - r_true
+    dmax = (
+        float(np.nanmax(np.abs(d))) if np.isfinite(d).any() and not np.isnan(d).any() else math.inf
+    )
+    drms = float(np.sqrt(np.mean(d**2))) if not np.isnan(d).any() else math.inf
+    uv, diff, rvec = projection_difference(cam, truth)
+    mag = np.hypot(diff[:, 0], diff[:, 1])
+    pmax = float(np.max(mag)) if np.isfinite(mag).all() else math.inf
+    prms = float(np.sqrt(np.mean(mag**2))) if np.isfinite(mag).all() else math.inf
+    ang = math.degrees(float(np.linalg.norm(rvec)))
+    sig: list[float | None] = [None] * 4
+    if covariance is not None:
+        s_map, s_proj = comparison_spread(cam, truth, r_max, covariance, rvec)
+        sig = [
+            float(np.max(s_map)),
+            float(np.sqrt(np.mean(s_map**2))),
+            float(np.max(s_proj)),
+            float(np.sqrt(np.mean(s_proj**2))),
+        ]
+    out = [
+        noise_limited(name, value, tol[f"{name}_px"], sigma, "px", detail)
+        for (name, value, detail), sigma in zip(
+            (
+                (
+                    "distortion_mapping_max",
+                    dmax,
+                    "radial image height, model vs real chief ray, out to the sensor corner",
+                ),
+                ("distortion_mapping_rms", drms, ""),
+                ("projection_difference_max", pmax, f"after a best-fit rotation of {ang:.4f}°"),
+                ("projection_difference_rms", prms, ""),
+            ),
+            sig,
+            strict=True,
+        )
+    ]
+    data = {
+        "distortion": {
+            "field_deg": np.degrees(th).tolist(),
+            "true_px": r_true.tolist(),
+            "model_px": [None if not np.isfinite(v) else float(v) for v in r_model],
+        },
+        "projection_difference": {
+            "uv": uv.tolist(),
+            "diff": [[None if not np.isfinite(v) else float(v) for v in row] for row in diff],
+        },
+    }
+    return out, data
+
+
+def reprojection_comparison(cal: CalibrationResult, tol: dict[str, float]) -> Comparison:
+    """Compare the calibration's RMS reprojection error with its tolerance."""
+    return Comparison(
+        "reprojection_rms",
+        cal.rms_px,
+        tol["reprojection_rms_px"],
+        "px",
+        cal.rms_px <= tol["reprojection_rms_px"],
+        f"{sum(v.found for v in cal.views)} of {len(cal.views)} views",
+    )
+
+
+def falloff_comparison(
+    system: OpticalSystem,
+    truth: LensTruth,
+    sensor: SensorModel,
+    fall: Any,
+    tol: dict[str, float],
+    seed: int,
+) -> tuple[Comparison, dict[str, Any]]:
+    """Compare the measured falloff with the traced relative illumination, over the sensor.
+
+    The measured falloff is the flat field's radial profile about the fitted centre
+    (:class:`camval.calibrate.vignetting.VignettingResult`); the r⁶ polynomial's
+    departure from it is reported alongside (a correction format, not the lens).
+    """
+    top = min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm)
+    if fall.profile_radius_px:
+        top = min(top, fall.profile_radius_px[-1])
+    radii_px = np.linspace(0, top, 15)
+    ri = relative_illumination(
+        system,
+        heights=15,
+        max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
+        samples=128,
+        seed=seed,
+    )
+    measured = fall.measured_falloff(radii_px)
+    polynomial = fall.falloff(radii_px)
+    diff = np.abs(measured - ri.relative_illumination)
+    fdiff = float(np.max(diff)) if np.isfinite(diff).all() else math.inf
+    poly_dev = float(np.nanmax(np.abs(polynomial - measured)))
+    detail = (
+        f"measured radial profile about the fitted centre ({fall.center_px[0]:.1f}, "
+        f"{fall.center_px[1]:.1f}) px; the r⁶ polynomial departs from it by up to {poly_dev:.3f}; "
+        + (
+            "flare not measurable (no dark reference)"
+            if fall.flare_offset is None
+            else f"flare {fall.flare_offset:.3g}"
+        )
+    )
+    comp = Comparison(
+        "falloff_vs_relative_illumination",
+        fdiff,
+        tol["falloff_max_abs"],
+        "",
+        fdiff <= tol["falloff_max_abs"],
+        detail,
+    )
+    data = {
+        "radius_px": radii_px.tolist(),
+        "measured": [None if not np.isfinite(v) else float(v) for v in measured],
+        "fitted": polynomial.tolist(),
+        "polynomial_departure_max": poly_dev,
+        "relative_illumination": ri.relative_illumination.tolist(),
+        "cos4": ri.cos4.tolist(),
+    }
+    return comp, data
+
+
+def residual_vectors(
+    dets: list, cal: CalibrationResult, board: Checkerboard
+) -> list[dict[str, Any]]:
+    """Reprojection residuals (model - detection) of the corners the calibration used."""
+    from camval.calibrate.opencv import corners_used
+    from camval.calibrate.robust import corner_residuals_px
+
+    used = corners_used(dets, cal)
+    return [
+        {"image": d.image, "uv": d.corners_px.tolist(), "residual": (-res).tolist()}
+        for d, res in zip(used, corner_residuals_px(cal, dets, board.corners_mm), strict=True)
+        if d is not None
+    ]
