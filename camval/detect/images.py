@@ -8,11 +8,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TypeVar
 
+from camval.detect.board_check import WrongBoardError, board_shown, check_board
 from camval.detect.checkerboard import Detection, detect_charuco, detect_checkerboard, load_image
 from camval.errors import CamvalError
 from camval.progress import progress_bar
 
-__all__ = ["default_workers", "detect_in_images", "map_in_threads"]
+__all__ = ["WrongBoardError", "default_workers", "detect_in_images", "map_in_threads"]
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -75,6 +76,9 @@ def detect_in_images(
     CamvalError
         No images, an image that cannot be read, or images of different sizes
         (the message names the file).
+    WrongBoardError
+        A checkerboard target, and more than half of the images show a checkerboard
+        of another size (:func:`camval.detect.board_check.check_board`).
     """
     from camval.targets.definitions import CharucoBoard, Checkerboard
 
@@ -87,21 +91,25 @@ def detect_in_images(
     if not paths:
         raise CamvalError("no images given")
 
-    def one(path: str | Path) -> tuple[Detection, tuple[int, int]]:
+    def one(path: str | Path) -> tuple[Detection, tuple[int, int], tuple[int, int] | None]:
         img = load_image(path)
         name = Path(path).name
+        shown = None
         if isinstance(target, CharucoBoard):
             det = detect_charuco(img, target, name=name)
         else:
             det = detect_checkerboard(img, target.inner_corners, name=name, method=method)  # type: ignore[arg-type]
+            shown = board_shown(img, target.inner_corners, det)  # type: ignore[arg-type]
         bar.update(1)
-        return det, (img.shape[1], img.shape[0])
+        return det, (img.shape[1], img.shape[0]), shown
 
     with progress_bar(len(paths), "finding boards", enabled=progress, unit="image") as bar:
         found = map_in_threads(one, list(paths), workers)
-    detections = [d for d, _ in found]
+    detections = [d for d, _, _ in found]
     size = found[0][1]
-    for path, (_, this) in zip(paths, found, strict=True):
+    for path, (_, this, _) in zip(paths, found, strict=True):
         if this != size:
             raise CamvalError(f"{path}: image size {this} differs from the first image's {size}")
+    if isinstance(target, Checkerboard):
+        check_board([s for _, _, s in found], target, [d.image for d in detections])
     return detections, size
