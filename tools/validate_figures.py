@@ -6,10 +6,12 @@ before and after::
     python tools/validate_figures.py --record before.json   # on the old tree
     python tools/validate_figures.py --check before.json    # on the new tree
 
-``--record`` writes every comparison (value, tolerance, verdict, noise sigma) and
-the numeric settings of ``camval.validate(lens)`` with its defaults, for the four
-pbrt lenses. ``--check`` runs the same validations and prints each figure that
-differs by more than ``--rtol`` (relative, default 1e-9); it exits 1 if any does.
+``--record`` writes every comparison's measured value and noise sigma and the
+numeric settings of ``camval.validate(lens)`` with its defaults, for the four pbrt
+lenses. ``--check`` runs the same validations and prints each figure that differs
+by more than ``--rtol`` (relative, default 1e-9); it exits 1 if any does. What a
+comparison concludes from its figures (tolerance, verdict, passed) is not a
+figure and is not compared: a change of the verdict rules moves no number.
 ``tests/data/validate_figures.json`` holds the record the tests compare against.
 """
 
@@ -23,6 +25,10 @@ from pathlib import Path
 from typing import Any
 
 PBRT_LENSES = ("dgauss.50mm", "telephoto.250mm", "wide.22mm", "fisheye.10mm")
+# what a comparison measured (its tolerance and verdict are conclusions from these)
+MEASURED = ("value", "noise_sigma")
+# keys of records made before: conclusions, not figures, so not compared
+CONCLUSIONS = ("tolerance", "passed", "verdict")
 # settings that name files or measure the machine, not the lens
 SKIPPED_SETTINGS = ("sha256", "path", "seconds", "elapsed", "version", "command")
 
@@ -51,9 +57,9 @@ def figures(lens: str) -> dict[str, Any]:
     from camval.validate.run import validate
 
     r = validate(lens).as_dict()
-    out = {"passed": r["passed"]}
+    out: dict[str, Any] = {}
     for c in r["comparisons"]:
-        for key in ("value", "tolerance", "passed", "noise_sigma"):
+        for key in MEASURED:
             out.update(_numbers(c[key], f"{c['name']}.{key}"))
     out.update(_numbers(r["settings"], "settings"))
     return out
@@ -62,7 +68,8 @@ def figures(lens: str) -> dict[str, Any]:
 def differences(old: dict[str, Any], new: dict[str, Any], rtol: float) -> list[str]:
     """The keys whose values differ (or that only one side has), one line each."""
     lines = []
-    for key in sorted(set(old) | set(new)):
+    keys = {k for k in set(old) | set(new) if k.rsplit(".", 1)[-1] not in CONCLUSIONS}
+    for key in sorted(keys):
         a, b = old.get(key, "<missing>"), new.get(key, "<missing>")
         both_numbers = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (a, b))
         if both_numbers:

@@ -1,7 +1,9 @@
 """The ``camval`` command line: a thin layer over the Python API.
 
-Exit codes: 0 success, 1 a check failed, 2 bad input or usage. A user mistake is
-reported as one line on stderr, never a traceback.
+Exit codes: 0 success (every comparison passes), 1 a comparison failed, 2 bad input
+or usage, 3 none failed but one is inconclusive (the measurement could not tell),
+4 an internal error in a catalog entry. A user mistake is reported as one line on
+stderr, never a traceback.
 """
 
 from __future__ import annotations

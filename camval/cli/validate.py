@@ -7,7 +7,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from camval.cli._output import MARKS, WORDS, verdict_of
 from camval.cli.render import add_model_arguments, parse_size
+from camval.verdicts import EXIT_CODES, overall_verdict
 
 __all__ = ["register"]
 
@@ -244,7 +246,7 @@ def _summary_entries(entries: list[dict[str, Any]], out_dir: Path, exit_code: in
         if "error" in e:
             print(f"{name}: ERROR ({e['error']['message']})")
             continue
-        print(f"{name}: {'PASSED' if e['passed'] else 'FAILED'}")
+        print(f"{name}: {WORDS[verdict_of(e)]}")
         s = e["settings"]
         choice = s.get("model_choice")
         if choice:
@@ -255,9 +257,9 @@ def _summary_entries(entries: list[dict[str, Any]], out_dir: Path, exit_code: in
                 print(f"  {key.replace('_', ' ')}: {s[key]}" + (f" ({reason})" if reason else ""))
         for c in e["comparisons"]:
             value = "n/a" if c["value"] is None else f"{c['value']:.4g}"
-            mark = "ok  " if c["passed"] else "FAIL"
             print(
-                f"  {mark} {c['name']:34s} {value:>10} {c['unit']:3s} (tolerance {c['tolerance']:.4g})  {c.get('detail', '')}"
+                f"  {MARKS[verdict_of(c)]} {c['name']:34s} {value:>10} {c['unit']:3s} "
+                f"(tolerance {c['tolerance']:.4g}{_sigma_text(c.get('sigma'))})  {c.get('detail', '')}"
             )
     print(f"Wrote {out_dir}/report.json, index.html, junit.xml")
     return exit_code
@@ -283,7 +285,7 @@ def _expand_lenses(items: list[str]) -> list[str]:
 
 def _summary(results: list, out_dir: Path) -> int:
     for r in results:
-        print(f"{r.lens}: {'PASSED' if r.passed else 'FAILED'}")
+        print(f"{r.lens}: {WORDS[r.verdict]}")
         choice = r.settings.get("model_choice")
         if choice:
             print(f"  lens model: {choice['model']} (auto: {choice['reason']})")
@@ -296,12 +298,17 @@ def _summary(results: list, out_dir: Path) -> int:
                 )
         for c in r.comparisons:
             value = "n/a" if c.value != c.value or c.value in (float("inf"),) else f"{c.value:.4g}"
-            mark = "ok  " if c.passed else "FAIL"
             print(
-                f"  {mark} {c.name:34s} {value:>10} {c.unit:3s} (tolerance {c.tolerance:.4g})  {c.detail}"
+                f"  {MARKS[c.verdict]} {c.name:34s} {value:>10} {c.unit:3s} "
+                f"(tolerance {c.tolerance:.4g}{_sigma_text(c.sigma)})  {c.detail}"
             )
     print(f"Wrote {out_dir}/report.json, index.html, junit.xml")
-    return 0 if all(r.passed for r in results) else 1
+    return EXIT_CODES[overall_verdict([r.verdict for r in results])]
+
+
+def _sigma_text(sigma: float | None) -> str:
+    """``, σ S`` where the value's 1σ is known."""
+    return "" if sigma is None else f", σ {sigma:.3g}"
 
 
 def _default_out(name: str) -> Path:
@@ -391,13 +398,13 @@ def _check_model(args: argparse.Namespace) -> int:
                 {k: v for k, v in report.items() if k != "lenses"} | {"lens": r.lens} | extra
             )
         )
-        return 0 if r.passed else 1
+        return r.exit_code
     for c in r.comparisons:
         print(
-            f"  {'ok  ' if c.passed else 'FAIL'} {c.name:30s} {c.value:10.4g} {c.unit:3s} (tolerance {c.tolerance:.4g})"
+            f"  {MARKS[c.verdict]} {c.name:30s} {c.value:10.4g} {c.unit:3s} (tolerance {c.tolerance:.4g})"
         )
-    print(f"{r.lens}: {'PASSED' if r.passed else 'FAILED'}")
-    return 0 if r.passed else 1
+    print(f"{r.lens}: {WORDS[r.verdict]}")
+    return r.exit_code
 
 
 def _check_many(args: argparse.Namespace) -> int:
@@ -424,7 +431,11 @@ def _check_many(args: argparse.Namespace) -> int:
     _entry_errors(run.entries)
     if args.json:
         entries = [
-            {k: e[k] for k in ("label", "lens", "passed", "exit_code", "input_hash") if k in e}
+            {
+                k: e[k]
+                for k in ("label", "lens", "verdict", "passed", "exit_code", "input_hash")
+                if k in e
+            }
             for e in run.entries
         ]
         print(
@@ -437,9 +448,9 @@ def _check_many(args: argparse.Namespace) -> int:
         for c in e["comparisons"]:
             value = "n/a" if c["value"] is None else f"{c['value']:10.4g}"
             print(
-                f"  {'ok  ' if c['passed'] else 'FAIL'} {c['name']:30s} {value:>10} {c['unit']:3s} (tolerance {c['tolerance']:.4g})"
+                f"  {MARKS[verdict_of(c)]} {c['name']:30s} {value:>10} {c['unit']:3s} (tolerance {c['tolerance']:.4g})"
             )
-        print(f"{e['label']}: {'ERROR' if 'error' in e else 'PASSED' if e['passed'] else 'FAILED'}")
+        print(f"{e['label']}: {'ERROR' if 'error' in e else WORDS[verdict_of(e)]}")
     print(f"Wrote {out}/report.json, index.html, junit.xml")
     return run.exit_code
 

@@ -169,7 +169,7 @@ def distortion_comparison(
 def _vignetting(
     p: Prescription, profile: LensfunProfile, focal_mm: float, settings: list[tuple[float, float]]
 ) -> list[dict[str, Any]]:
-    from camval.trace.analysis import relative_illumination
+    from camval.trace.analysis import aperture_sigma, relative_illumination
 
     top = profile.vignetting_unit_mm
     out = []
@@ -189,11 +189,15 @@ def _vignetting(
             continue
         lf = vignetting_gain(v, ri.image_height_mm / top)
         diff = lf - ri.relative_illumination
+        # the truth's own 1σ where the lens file's clear apertures are estimates
+        sigma = aperture_sigma(p, heights=21, max_height_mm=top, f_number=f_number, focus_mm=focus)
+        worst = int(np.argmax(np.abs(diff)))
         out.append(
             {
                 "f_number": f_number,
                 "distance_m": distance_m,
                 "max_difference": float(np.max(np.abs(diff))),
+                "truth_sigma": float(sigma[worst]) if p.semi_diameter_rel_sigma > 0 else None,
                 "curve": [
                     {"image_height_mm": float(a), "prescription": float(b), "lensfun": float(c)}
                     for a, b, c in zip(
@@ -352,7 +356,7 @@ def _comparisons(
     dist: dict[str, Any], vig: list[dict[str, Any]], tca: dict | None, tol: dict[str, float]
 ) -> list[Any]:
     """Return the verdicts of the distortion, falloff and colour comparisons, in that order."""
-    from camval.validate.run import Comparison
+    from camval.validate.comparisons import Comparison, judged
 
     comps = [
         Comparison(
@@ -377,15 +381,23 @@ def _comparisons(
     for v in vig:
         if "error" in v:
             continue
+        detail = (
+            "lensfun's falloff against traced relative illumination (a camera adds its "
+            "sensor's angular response)"
+        )
+        if v.get("truth_sigma") is not None:
+            detail += (
+                f"; the lens file's clear apertures are estimates: σ {v['truth_sigma']:.3g} "
+                "from narrowing them by their stated uncertainty"
+            )
         comps.append(
-            Comparison(
+            judged(
                 f"lensfun_vignetting_f{v['f_number']:g}_{v['distance_m']:g}m",
                 v["max_difference"],
                 tol["lensfun_vignetting_max"],
+                v.get("truth_sigma"),
                 "",
-                v["max_difference"] <= tol["lensfun_vignetting_max"],
-                "lensfun's falloff against traced relative illumination (a camera adds its "
-                "sensor's angular response)",
+                detail,
             )
         )
     if tca is not None:

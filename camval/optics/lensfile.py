@@ -62,8 +62,10 @@ _TOP_KEYS = {
     "reference_wavelength_nm",
     "source",
     "defaults",
+    "estimates",
     "surface",
 }
+_ESTIMATE_KEYS = {"semi_diameter_rel_sigma", "reason"}
 
 
 def read_lens_toml(path: str | Path) -> Prescription:
@@ -176,6 +178,7 @@ def _from_document(doc: dict[str, Any], path: Path | None, lines: list[int]) -> 
         doc.get("reference_wavelength_nm", 587.5618), path, "reference_wavelength_nm", None
     )
     name = doc.get("name") or (path.stem if path is not None else "lens")
+    rel_sigma, reason = _estimates(doc.get("estimates", {}), path)
     return Prescription(
         name=str(name),
         surfaces=tuple(surfaces),
@@ -188,7 +191,32 @@ def _from_document(doc: dict[str, Any], path: Path | None, lines: list[int]) -> 
         half_field_deg=half_field,
         path=path,
         source_format="camval-toml",
+        semi_diameter_rel_sigma=rel_sigma,
+        estimates_reason=reason,
     )
+
+
+def _estimates(raw: Any, path: Path | None) -> tuple[float, str]:
+    """Read ``[estimates]``: the clear apertures' relative 1σ and why they are estimates."""
+    if not isinstance(raw, dict):
+        raise LensFileError(path, "[estimates] must be a table")
+    unknown = set(raw) - _ESTIMATE_KEYS
+    if unknown:
+        raise LensFileError(
+            path,
+            f"[estimates]: unknown key(s) {sorted(unknown)}; allowed: {sorted(_ESTIMATE_KEYS)}",
+        )
+    rel = _number(
+        raw.get("semi_diameter_rel_sigma", 0.0), path, "estimates.semi_diameter_rel_sigma", None
+    )
+    if not 0.0 <= rel < 0.5:
+        raise LensFileError(
+            path,
+            f"estimates.semi_diameter_rel_sigma must be in [0, 0.5) (a relative 1σ), got {rel:g}",
+        )
+    if rel > 0 and not str(raw.get("reason", "")).strip():
+        raise LensFileError(path, "[estimates] needs a reason: say why the apertures are estimates")
+    return rel, str(raw.get("reason", ""))
 
 
 def _surface(raw: Any, i: int, path: Path | None, line: int | None, scale: float) -> Surface:
@@ -320,6 +348,11 @@ def dumps_lens(p: Prescription) -> str:
     if p.source:
         out.append("[source]")
         out += [f"{k} = {_toml_str(v)}" for k, v in p.source.items()]
+        out.append("")
+    if p.semi_diameter_rel_sigma > 0:
+        out.append("[estimates]")
+        out.append(f"semi_diameter_rel_sigma = {_fmt(p.semi_diameter_rel_sigma)}")
+        out.append(f"reason = {_toml_str(p.estimates_reason)}")
         out.append("")
     defaults = []
     if p.f_number is not None:

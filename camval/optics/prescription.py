@@ -187,6 +187,12 @@ class Prescription:
         File the prescription was read from.
     source_format : str
         ``"camval-toml"``, ``"pbrt-dat"`` or ``"zemax-zmx"``.
+    semi_diameter_rel_sigma : float
+        Relative 1σ of every clear aperture but the stop's where the file calls
+        them estimates (derived, not the maker's); 0 where they are the design's.
+        The σ of what depends on them (the traced falloff) follows from it.
+    estimates_reason : str
+        Why they are estimates (the file's ``[estimates] reason``).
     """
 
     name: str
@@ -200,6 +206,8 @@ class Prescription:
     half_field_deg: float | None = None
     path: Path | None = None
     source_format: str = "camval-toml"
+    semi_diameter_rel_sigma: float = 0.0
+    estimates_reason: str = ""
 
     def __post_init__(self) -> None:
         _validate(self)

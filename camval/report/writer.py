@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from camval.errors import CamvalError
+from camval.verdicts import overall_verdict, verdict_of
 
 __all__ = [
     "REPORT_SCHEMA",
@@ -36,6 +37,11 @@ REPORT_SCHEMA = "camval.report/1"
 
 # the page: readable at 1280 px and on a phone, no horizontal overflow (long words and
 # code wrap, wide tables scroll in their own box), and printable (plots kept whole)
+# a verdict's words, its page style and its table cell
+_WORDS = {"pass": "PASSED", "fail": "FAILED", "inconclusive": "INCONCLUSIVE"}
+_CLASS = {"pass": "ok", "fail": "bad", "inconclusive": "unsure"}
+_CELL = {"pass": "pass", "fail": "FAIL", "inconclusive": "inconclusive"}
+
 _CSS = (
     "body{font-family:system-ui,sans-serif;max-width:1100px;margin:1.5em auto;padding:0 1em;"
     "line-height:1.4;overflow-wrap:anywhere}"
@@ -48,7 +54,7 @@ _CSS = (
     "img.plot{display:block;width:100%;max-width:1000px;height:auto}"
     ".thumbs{display:flex;flex-wrap:wrap;gap:1em}.thumbs img{max-width:100%;height:auto}"
     "figure{margin:0 0 1em 0;max-width:100%}figcaption{font-size:.9em;color:#444}"
-    ".ok{color:#070}.bad{color:#b00;font-weight:bold}"
+    ".ok{color:#070}.bad{color:#b00;font-weight:bold}.unsure{color:#a55d00;font-weight:bold}"
     "@media print{body{max-width:none;margin:0}img,figure,table{break-inside:avoid}"
     "a{color:inherit;text-decoration:none}}"
 )
@@ -93,6 +99,7 @@ def build_report(
             "camval_version": __version__,
             "created": datetime.now(UTC).isoformat(timespec="seconds"),
             "command": command if command is not None else sys.argv,
+            "verdict": overall_verdict([verdict_of(r) for r in results]),
             "passed": all(r.passed for r in results),
             "comparisons": comparisons,
             "lenses": [r.as_dict() for r in results],
@@ -105,13 +112,14 @@ def render_junit(report: dict[str, Any]) -> str:
     suites = ET.Element("testsuites", name="camval", tests=str(len(report["comparisons"])))
     for lens in report["lenses"]:
         comps = lens["comparisons"]
-        fails = sum(not c["passed"] for c in comps)
+        verdicts = [verdict_of(c) for c in comps]
         suite = ET.SubElement(
             suites,
             "testsuite",
             name=lens.get("label") or lens["lens"],
             tests=str(len(comps)),
-            failures=str(fails),
+            failures=str(verdicts.count("fail")),
+            skipped=str(verdicts.count("inconclusive")),
         )
         for c in comps:
             case = ET.SubElement(
@@ -120,14 +128,23 @@ def render_junit(report: dict[str, Any]) -> str:
                 classname=f"camval.{lens.get('label') or lens['lens']}",
                 name=c["name"],
             )
-            if not c["passed"]:
-                value = "n/a" if c["value"] is None else f"{c['value']:.6g}"
+            verdict = verdict_of(c)
+            value = "n/a" if c["value"] is None else f"{c['value']:.6g}"
+            if verdict == "fail":
                 f = ET.SubElement(
                     case,
                     "failure",
                     message=f"{c['name']} = {value} {c['unit']} > tolerance {c['tolerance']:.6g}",
                 )
                 f.text = c.get("detail", "")
+            elif verdict == "inconclusive":
+                # neither a pass nor a failure: the measurement could not tell
+                ET.SubElement(
+                    case,
+                    "skipped",
+                    message=f"inconclusive: {c['name']} = {value} {c['unit']}, "
+                    f"tolerance {c['tolerance']:.6g}; {c.get('detail', '')}",
+                )
     return ET.tostring(suites, encoding="unicode", xml_declaration=True)
 
 
@@ -392,32 +409,32 @@ def _camera_models_html(table: dict[str, Any] | None, chosen: str | None) -> lis
 def render_html(report: dict[str, Any]) -> str:
     """Return a self-contained HTML page (plots embedded as PNG) of the report document."""
     e = html.escape
-    verdict = "PASSED" if report["passed"] else "FAILED"
+    verdict = _WORDS[verdict_of(report)]
     parts = [
         "<!doctype html><html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"
         f"<title>camval {e(report['kind'])}: {verdict}</title>",
         f"<style>{_CSS}</style></head><body>",
-        f"<h1>camval {e(report['kind'])}: <span class='{'ok' if report['passed'] else 'bad'}'>{verdict}</span></h1>",
+        f"<h1>camval {e(report['kind'])}: <span class='{_CLASS[verdict_of(report)]}'>{verdict}</span></h1>",
         f"<p>camval {e(report['camval_version'])}, {e(report['created'])}<br>command: <code>{e(' '.join(report['command']))}</code></p>",
     ]
     parts += _catalog_index_html(report)
     for lens in report["lenses"]:
         parts += _catalog_index_html(report, lens)
         parts.append(
-            f"<h2>{e(lens.get('label') or lens['lens'])}: <span class='{'ok' if lens['passed'] else 'bad'}'>{'passed' if lens['passed'] else 'failed'}</span></h2>"
+            f"<h2>{e(lens.get('label') or lens['lens'])}: <span class='{_CLASS[verdict_of(lens)]}'>{_WORDS[verdict_of(lens)].lower()}</span></h2>"
         )
         parts.append(
             "<table class='comparisons'><tr><th>comparison</th><th>value</th><th>tolerance</th>"
-            "<th>noise σ</th><th>unit</th><th>verdict</th><th>detail</th></tr>"
+            "<th>σ</th><th>unit</th><th>verdict</th><th>detail</th></tr>"
         )
         for c in lens["comparisons"]:
             value = "n/a" if c["value"] is None else f"{c['value']:.4g}"
             sigma = "" if c.get("noise_sigma") is None else f"{c['noise_sigma']:.3g}"
-            cls = "ok" if c["passed"] else "bad"
+            v = verdict_of(c)
             parts.append(
                 f"<tr><td>{e(c['name'])}</td><td>{value}</td><td>{c['tolerance']:.4g}</td><td>{sigma}</td><td>{e(c['unit'])}</td>"
-                f"<td class='{cls}'>{'pass' if c['passed'] else 'FAIL'}</td><td>{e(c.get('detail', ''))}</td></tr>"
+                f"<td class='{_CLASS[v]}'>{_CELL[v]}</td><td>{e(c.get('detail', ''))}</td></tr>"
             )
         parts.append("</table>")
         s = lens.get("settings", {})
@@ -470,16 +487,17 @@ def _catalog_index_html(report: dict[str, Any], lens: dict[str, Any] | None = No
             return float("inf") if c["value"] else 0.0
         return abs(c["value"]) / c["tolerance"]
 
-    n_passed = sum(q["passed"] for q in entries)
+    found = [verdict_of(q) for q in entries]
     rows = [
-        f"<h2 id='catalog-index'>Catalog index</h2><p>{n_passed} of {len(entries)} entries passed.</p>",
+        f"<h2 id='catalog-index'>Catalog index</h2><p>{found.count('pass')} of {len(entries)} "
+        f"entries passed, {found.count('fail')} failed, {found.count('inconclusive')} inconclusive.</p>",
         "<table><tr><th>#</th><th>entry</th><th>verdict</th><th>worst comparison</th>"
         "<th>value</th><th>tolerance</th></tr>",
     ]
     for k, q in enumerate(entries):
         label = q.get("label") or q["lens"]
-        verdict = "error" if "error" in q else ("passed" if q["passed"] else "failed")
-        cls = "ok" if q["passed"] else "bad"
+        verdict = "error" if "error" in q else _WORDS[verdict_of(q)].lower()
+        cls = _CLASS[verdict_of(q)]
         worst = max(q["comparisons"], key=lambda c: (not c["passed"], over(c)), default=None)
         if worst is None:
             cells = "<td></td><td></td><td></td>"

@@ -38,7 +38,8 @@ from typing import Any
 
 from camval.errors import CamvalError
 from camval.scale.progress import Progress
-from camval.scale.tasks import Task, failed_entry, run_task
+from camval.scale.tasks import INTERNAL_ERROR, Task, failed_entry, run_exit_code, run_task
+from camval.verdicts import verdict_of
 
 __all__ = [
     "ENTRIES_DIR",
@@ -101,8 +102,9 @@ class CatalogRun:
     kept : list of str
         Input hashes of the entries kept from an earlier run (``resume=True``).
     exit_code : int
-        0 when every entry passed, else the largest entry exit code (1 failed,
-        2 bad input, 3 internal error).
+        0 when every entry passed, else the most serious entry's
+        (:func:`camval.scale.tasks.run_exit_code`): 4 an internal error, 2 a bad
+        input, 1 a failed comparison, 3 an inconclusive one.
     """
 
     report: dict[str, Any]
@@ -117,6 +119,7 @@ class _Comparison:
     def __init__(self, d: dict[str, Any]):
         self._d = d
         self.passed = bool(d["passed"])
+        self.verdict = verdict_of(d)
 
     def as_dict(self) -> dict[str, Any]:
         return self._d
@@ -130,6 +133,7 @@ class _Entry:
         self.lens = d["lens"]
         self.passed = bool(d["passed"])
         self.comparisons = [_Comparison(c) for c in d["comparisons"]]
+        self.verdict = verdict_of(d)
 
     def as_dict(self) -> dict[str, Any]:
         return self._d
@@ -175,7 +179,11 @@ def _load_finished(out_dir: Path) -> dict[str, dict[str, Any]]:
 
 def _keep(entry: Any) -> bool:
     """Whether --resume may keep an entry: ours, and not an internal error (run again)."""
-    return isinstance(entry, dict) and bool(entry.get("input_hash")) and entry.get("exit_code") != 3
+    return (
+        isinstance(entry, dict)
+        and bool(entry.get("input_hash"))
+        and entry.get("exit_code") != INTERNAL_ERROR
+    )
 
 
 def _worker_env(workers: int = 1) -> dict[str, str]:
@@ -508,11 +516,12 @@ def _write_run_report(
     report = build_report([_Entry(e) for e in entries], command=command, kind=kind)
     write_report(report, out)
     codes = [int(e.get("exit_code", 0 if e["passed"] else 1)) for e in entries]
+    exit_code = run_exit_code(codes)
     return CatalogRun(
         report=report,
         out_dir=out,
         entries=entries,
         ran=[h for _, h in plan.todo],
         kept=plan.kept,
-        exit_code=max(codes, default=0),
+        exit_code=exit_code,
     )

@@ -27,16 +27,30 @@ from typing import Any, Literal
 from camval.errors import CamvalError
 
 __all__ = [
+    "INTERNAL_ERROR",
     "Task",
     "TaskKind",
     "expand_tasks",
     "failed_entry",
     "input_hash",
     "parse_number_list",
+    "run_exit_code",
     "run_task",
 ]
 
 TaskKind = Literal["validate", "check-model"]
+
+INTERNAL_ERROR = 4
+"""Exit code of an entry whose task raised something that is not a user's error."""
+# the run's exit code is its entries' most serious: an internal error, a bad input,
+# a failed comparison, an inconclusive one, then all passed
+_SERIOUSNESS = (INTERNAL_ERROR, 2, 1, 3, 0)
+
+
+def run_exit_code(codes: Sequence[int]) -> int:
+    """Return the exit code of a run from its entries' (the most serious; 0 for none)."""
+    return next((c for c in _SERIOUSNESS if c in codes), 0)
+
 
 # report-entry keys this package adds (the entry of LensValidation.as_dict() keeps
 # its own): ``label``, ``sweep``, ``input_hash``, ``exit_code``, ``error`` and
@@ -306,6 +320,7 @@ def _error_entry(task: Task, exc: BaseException, code: int) -> dict[str, Any]:
     message = str(exc) or type(exc).__name__
     return {
         "lens": _lens_label(task.lens),
+        "verdict": "fail",
         "passed": False,
         "settings": {
             # no "path": the report page draws the lens of a path, and this one fails
@@ -318,6 +333,8 @@ def _error_entry(task: Task, exc: BaseException, code: int) -> dict[str, Any]:
                 "value": None,
                 "tolerance": 0.0,
                 "unit": "",
+                "verdict": "fail",
+                "sigma": None,
                 "passed": False,
                 "detail": message,
                 "noise_sigma": None,
@@ -359,7 +376,7 @@ def _finish(
 
 
 def failed_entry(task: Task, exc: BaseException, task_hash: str | None = None) -> dict[str, Any]:
-    """Return the entry of a task that its executor lost (exit code 3).
+    """Return the entry of a task that its executor lost (exit code 4, an internal error).
 
     For a task that never returned, e.g. one whose every worker died running it
     (Dask's ``KilledWorker``), so that the run still gives every entry.
@@ -377,7 +394,13 @@ def failed_entry(task: Task, exc: BaseException, task_hash: str | None = None) -
     dict
         An entry as :func:`run_task` returns for an internal error.
     """
-    return _finish(_error_entry(task, exc, 3), task, task_hash, 3, time.perf_counter())
+    return _finish(
+        _error_entry(task, exc, INTERNAL_ERROR),
+        task,
+        task_hash,
+        INTERNAL_ERROR,
+        time.perf_counter(),
+    )
 
 
 def run_task(task: Task, task_hash: str | None = None) -> dict[str, Any]:
@@ -394,7 +417,7 @@ def run_task(task: Task, task_hash: str | None = None) -> dict[str, Any]:
     dict
         ``LensValidation.as_dict()`` (numpy values made plain, non-finite floats
         None) with ``label``, ``sweep``, ``input_hash``, ``exit_code`` (0 passed,
-        1 failed, 2 bad input, 3 internal error) and ``run`` (``elapsed_s``,
+        1 failed, 2 bad input, 3 inconclusive, 4 internal error) and ``run`` (``elapsed_s``,
         ``finished``, ``host``, ``pid``) added. A task that raises gives an entry
         with ``error`` and one failed comparison named ``input_error`` (a
         :class:`~camval.errors.CamvalError`, exit code 2) or ``internal_error``.
@@ -411,9 +434,9 @@ def run_task(task: Task, task_hash: str | None = None) -> dict[str, Any]:
                 raise CamvalError(f"{task.label}: check-model needs a claimed camera model")
             result = check_model(task.lens, task.claimed, **task.options)
         entry = _plain(result.as_dict())
-        code = 0 if result.passed else 1
+        code = result.exit_code
     except CamvalError as exc:
         entry, code = _error_entry(task, exc, 2), 2
     except Exception as exc:
-        entry, code = _error_entry(task, exc, 3), 3
+        entry, code = _error_entry(task, exc, INTERNAL_ERROR), INTERNAL_ERROR
     return _finish(entry, task, task_hash, code, t0)

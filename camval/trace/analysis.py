@@ -24,6 +24,7 @@ __all__ = [
     "FieldError",
     "RelativeIllumination",
     "Spot",
+    "aperture_sigma",
     "distortion_curve",
     "full_field_rad",
     "pupil_irradiance",
@@ -355,3 +356,41 @@ def spot(
         rays=len(hit),
         lateral_colour_mm=float(h_f - h_c),
     )
+
+
+def aperture_sigma(
+    lens: Prescription | OpticalSystem,
+    *,
+    heights: int = 21,
+    max_height_mm: float | None = None,
+    f_number: float | None = None,
+    focus_mm: float | None = None,
+    samples: int = 128,
+    seed: int = 0,
+) -> np.ndarray:
+    """1σ of the relative illumination that estimated clear apertures leave, shape (heights,).
+
+    Where the lens file calls its clear apertures estimates
+    (``Prescription.semi_diameter_rel_sigma`` δ > 0), the relative illumination is
+    traced again with every aperture but the stop's narrowed by δ (the same
+    pupil samples, so the sampling noise cancels); its difference from the nominal
+    trace is the σ. Narrowed, not widened: the derived apertures pass the whole
+    beam, so a real mount can only clip more of it. Zero where δ is 0.
+    """
+    from dataclasses import replace
+
+    system = system_of(lens, f_number=f_number, focus_mm=focus_mm)
+    p = system.prescription
+    if p.semi_diameter_rel_sigma <= 0:
+        return np.zeros(heights)
+    narrow = 1.0 - p.semi_diameter_rel_sigma
+    surfaces = tuple(
+        s if s.is_stop else replace(s, semi_diameter_mm=s.semi_diameter_mm * narrow)
+        for s in p.surfaces
+    )
+    narrowed = system_of(
+        replace(p, surfaces=surfaces), f_number=system.f_number, focus_mm=system.focus_mm
+    )
+    kw = {"heights": heights, "max_height_mm": max_height_mm, "samples": samples, "seed": seed}
+    nominal = relative_illumination(system, **kw).relative_illumination
+    return np.abs(relative_illumination(narrowed, **kw).relative_illumination - nominal)

@@ -27,14 +27,20 @@ from camval.validate.compare import (
     distortion_mapping_difference,
     projection_difference,
 )
+from camval.verdicts import EXIT_CODES, VERDICTS, judge, overall_verdict
 
 __all__ = [
+    "EXIT_CODES",
+    "VERDICTS",
     "Comparison",
     "LensValidation",
     "covariance_or_none",
     "falloff_comparison",
+    "judge",
+    "judged",
     "model_comparisons",
     "noise_limited",
+    "overall_verdict",
     "reprojection_comparison",
     "residual_vectors",
 ]
@@ -49,13 +55,19 @@ class Comparison:
     name : str
     value : float
     tolerance : float
+        As asked (the defaults or a tolerances file), never raised.
     unit : str
     passed : bool
+        ``verdict == "pass"`` (kept for the readers of earlier reports).
     detail : str
+        What was compared; for an inconclusive verdict, why.
     noise_sigma : float or None
-        The standard deviation that calibration noise alone gives this value (same
-        unit), from the calibration's covariance; None for a claimed model. A
-        calibrated comparison passes within ``tolerance = max(default, 3 noise_sigma)``.
+        1σ of the value (same unit): from the calibration's covariance and the
+        truth's own uncertainty; None where the value is known exactly (a claimed
+        model against the prescription).
+    verdict : str
+        One of :data:`VERDICTS`; left empty by a caller that decides by ``passed``
+        alone (then ``pass`` or ``fail`` from it).
     """
 
     name: str
@@ -65,6 +77,19 @@ class Comparison:
     passed: bool
     detail: str = ""
     noise_sigma: float | None = None
+    verdict: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.verdict:
+            object.__setattr__(self, "verdict", "pass" if self.passed else "fail")
+        if self.verdict not in VERDICTS:
+            raise ValueError(f"verdict must be one of {VERDICTS}, got {self.verdict!r}")
+        object.__setattr__(self, "passed", self.verdict == "pass")
+
+    @property
+    def sigma(self) -> float | None:
+        """1σ of the value, its unit (``noise_sigma``)."""
+        return self.noise_sigma
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -74,10 +99,27 @@ class Comparison:
             "value": value,
             "tolerance": self.tolerance,
             "unit": self.unit,
+            "verdict": self.verdict,
+            "sigma": self.noise_sigma,
             "passed": self.passed,
             "detail": self.detail,
             "noise_sigma": self.noise_sigma,
         }
+
+
+def judged(
+    name: str,
+    value: float,
+    tolerance: float,
+    sigma: float | None,
+    unit: str,
+    detail: str = "",
+) -> Comparison:
+    """Build a comparison whose verdict :func:`judge` gives (the reason joins ``detail``)."""
+    verdict, why = judge(value, tolerance, sigma, unit)
+    if why:
+        detail = f"{detail}; {why}" if detail else why
+    return Comparison(name, value, tolerance, unit, verdict == "pass", detail, sigma, verdict)
 
 
 @dataclass(frozen=True)
@@ -88,6 +130,7 @@ class LensValidation:
     ----------
     lens : str
     passed : bool
+        Every comparison passes.
     comparisons : list of Comparison
     settings : dict
         Inputs (with file hashes), model, seed, sensor.
@@ -101,10 +144,21 @@ class LensValidation:
     settings: dict[str, Any]
     data: dict[str, Any] = field(repr=False)
 
+    @property
+    def verdict(self) -> str:
+        """``fail`` if a comparison fails, else ``inconclusive`` if one is, else ``pass``."""
+        return overall_verdict([c.verdict for c in self.comparisons])
+
+    @property
+    def exit_code(self) -> int:
+        """0 all pass, 1 a comparison fails, 3 none fails but one is inconclusive."""
+        return EXIT_CODES[self.verdict]
+
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
         return {
             "lens": self.lens,
+            "verdict": self.verdict,
             "passed": self.passed,
             "settings": self.settings,
             "comparisons": [c.as_dict() for c in self.comparisons],
@@ -120,15 +174,8 @@ def noise_limited(
     unit: str,
     detail: str,
 ) -> Comparison:
-    """Build a comparison that passes within its tolerance or three noise sigmas, if larger."""
-    limit = tolerance if sigma is None else max(tolerance, 3 * sigma)
-    if sigma is not None and limit > tolerance:
-        note = (
-            f"calibration noise alone gives σ {sigma:.3g} {unit}: the limit is 3σ, "
-            f"these views cannot resolve {tolerance:g} {unit}"
-        )
-        detail = f"{detail}; {note}" if detail else note
-    return Comparison(name, value, limit, unit, value <= limit, detail, sigma)
+    """Build a comparison judged against its tolerance with the calibration's σ (:func:`judge`)."""
+    return judged(name, value, tolerance, sigma, unit, detail)
 
 
 def covariance_or_none(

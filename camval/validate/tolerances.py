@@ -21,20 +21,19 @@ __all__ = ["CHECK_MODEL_TOLERANCES", "DEFAULT_TOLERANCES", "TolerancesError", "l
 # name: (tolerance, unit, what it bounds). Each default is at most three times the
 # floor that camval validate measures at its defaults (15 views, 1280 x 960 px of
 # 20 um, f/8, 16 spp, seed 0) on the shipped double-Gauss, wide-angle and fisheye,
-# after issue 13's detector (region margin 1.1 squares); the worst of the three is given with each. A calibrated
-# model passes within a tolerance or 3 std of what calibration noise alone gives the
-# comparison, if larger (``Comparison.noise_sigma``): the telephoto's boards at 3.6 m
-# fix its focal length to 0.2 % only, and its mapping limits are set so.
+# with camval's corner detector; the worst of the three is given with each. A
+# tolerance is never raised: a calibrated comparison whose σ (``Comparison.sigma``)
+# exceeds a third of its tolerance is inconclusive, not passed (camval.verdicts).
 DEFAULT_TOLERANCES: dict[str, tuple[float, str, str]] = {
     "focal_length_pct": (
         0.5,  # floor 0.187 (fisheye); double-Gauss 0.010, wide 0.045
         "%",
-        "|fx / (f_eq / pitch) - 1| and the same for fy (or 3 std, if larger)",
+        "|fx / (f_eq / pitch) - 1| and the same for fy",
     ),
     "principal_point_px": (
         1.2,  # floor 0.47 (wide); double-Gauss 0.43, fisheye 0.40
         "px",
-        "distance of (cx, cy) from the optical axis on the sensor (or 3 std)",
+        "distance of (cx, cy) from the optical axis on the sensor",
     ),
     "distortion_mapping_max_px": (
         3.0,  # floor 1.83 (fisheye); double-Gauss 1.26, wide 0.31

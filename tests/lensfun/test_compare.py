@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -128,6 +129,16 @@ def test_the_ef50_patent_against_lensfuns_ef50_profile():
     assert 0.99 < d["focal_scale"] < 1.0
     vig = {v["f_number"]: v["max_difference"] for v in r.data["lensfun"]["vignetting"]}
     assert vig[8.0] < 0.08 < vig[min(vig)]
+    # wide open the file's estimated apertures leave the falloff uncertain by more
+    # than the difference's margin: inconclusive; at f/8 they do not matter: pass
+    by = {c.name: c for c in r.comparisons}
+    wide, f8 = by["lensfun_vignetting_f1.8_1000m"], by["lensfun_vignetting_f8_1000m"]
+    assert wide.verdict == "inconclusive" and wide.value - wide.tolerance < 3 * wide.noise_sigma
+    assert f8.verdict == "pass" and f8.noise_sigma < f8.tolerance / 3
+    # the same apertures taken as the design's: the difference is a failure
+    exact = replace(load_lens(LENS), semi_diameter_rel_sigma=0.0, estimates_reason="")
+    r = check_lensfun(exact, "Canon EF 50mm f/1.8 MkII", crop_factor=1.0, f_number=1.8)
+    assert {c.verdict for c in r.comparisons if "vignetting" in c.name} == {"fail"}
     assert r.data["lensfun"]["tca"]["red"]["wavelength_nm"] == pytest.approx(656.2725)
 
 
@@ -153,7 +164,8 @@ def test_cli_check_model_lensfun(capsys, tmp_path):
     )
     (v,) = {(x["f_number"], x["distance_m"]) for x in doc["lensfun"]["vignetting"]} - {(8.0, 10.0)}
     assert v[0] == 8.0
-    # wide open, the falloff differs by 0.21 > 0.1: a failed comparison, exit 1
+    # wide open, the falloff differs by 0.21 > 0.1, within 3σ of what the file's
+    # estimated clear apertures leave uncertain: inconclusive, exit 3
     assert (
         main(
             [
@@ -169,9 +181,13 @@ def test_cli_check_model_lensfun(capsys, tmp_path):
                 str(tmp_path / "rep"),
             ]
         )
-        == 1
+        == 3
     )
     assert (tmp_path / "rep" / "junit.xml").is_file()
+    report = json.loads((tmp_path / "rep" / "report.json").read_text())
+    (wide,) = [c for c in report["comparisons"] if c["name"] == "lensfun_vignetting_f1.8_1000m"]
+    assert wide["verdict"] == "inconclusive" and wide["sigma"] > 0.1 / 3
+    assert "estimates" in wide["detail"] and report["verdict"] == "inconclusive"
     capsys.readouterr()
     # an unknown lens: one line naming the closest, exit 2
     assert main(["check-model", LENS, "--lensfun", "Canon EF 50mm f/1.9"]) == 2

@@ -268,3 +268,51 @@ def test_unknown_suffix(tmp_path):
 def test_not_a_lens_name():
     with pytest.raises(LensFileError, match=r"shipped lenses: .*dgauss\.50mm"):
         load_lens("dgauss.55mm")
+
+
+# -- [estimates]: which numbers of a file are estimates, and by how much ---------------
+
+ESTIMATED = """
+[estimates]
+semi_diameter_rel_sigma = 0.05
+reason = "derived apertures, not the maker's"
+"""
+
+
+def _with(text):
+    """The shipped singlet with ``text`` before its first table (or at the top: a key)."""
+    good = (DATA.parent.parent / "lenses" / "singlet.bk7.toml").read_text(encoding="utf-8")
+    if not text.lstrip().startswith("["):
+        return text + good
+    at = good.index("\n[") + 1
+    return good[:at] + text + "\n" + good[at:]
+
+
+def test_estimates_are_read_and_written_back():
+    p = loads_lens(_with(ESTIMATED))
+    assert p.semi_diameter_rel_sigma == 0.05 and "maker" in p.estimates_reason
+    again = loads_lens(dumps_lens(p))
+    assert (again.semi_diameter_rel_sigma, again.estimates_reason) == (0.05, p.estimates_reason)
+    assert loads_lens(_with("")).semi_diameter_rel_sigma == 0.0
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("[estimates]\nsemi_diameter_sigma = 0.05\nreason = 'x'\n", "unknown key"),
+        ("[estimates]\nsemi_diameter_rel_sigma = 5\nreason = 'x'\n", r"\[0, 0.5\)"),
+        ("[estimates]\nsemi_diameter_rel_sigma = 0.05\n", "needs a reason"),
+        ("estimates = 3\n", "must be a table"),
+    ],
+)
+def test_estimates_errors(text, match):
+    with pytest.raises(LensFileError, match=match):
+        loads_lens(_with(text))
+
+
+def test_the_patent_lenses_say_their_apertures_are_estimates():
+    # every shipped file whose clear apertures were derived, not transcribed, says so
+    for path in sorted((DATA.parent.parent / "lenses").glob("*.toml")):
+        text = path.read_text(encoding="utf-8")
+        derived = 'semi_diameters = "Semi-diameters derived here' in text
+        assert (load_lens(path).semi_diameter_rel_sigma > 0) is derived, path.name

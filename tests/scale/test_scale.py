@@ -290,12 +290,12 @@ def test_a_lost_task_is_an_entry_and_resume_runs_it_again(tmp_path, monkeypatch)
         raise RuntimeError("worker died three times")
     except RuntimeError as exc:
         lost = failed_entry(task, exc, task.input_hash)
-    assert lost["exit_code"] == 3 and not lost["passed"]
+    assert lost["exit_code"] == 4 and not lost["passed"]
     assert lost["comparisons"][0]["name"] == "internal_error"
     assert "worker died" in lost["error"]["traceback"]
     monkeypatch.setattr(runner_mod, "run_task", lambda t, h: lost)
     out = tmp_path / "lost"
-    assert run_catalog([task], out, progress=False).exit_code == 3
+    assert run_catalog([task], out, progress=False).exit_code == 4
     calls: list[str] = []
     monkeypatch.setattr(runner_mod, "run_task", lambda t, h: _fake_entry(t, h, calls))
     run = run_catalog([task], out, resume=True, progress=False)

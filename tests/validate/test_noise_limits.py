@@ -156,7 +156,7 @@ def test_a_claimed_model_holds_to_the_tolerances_alone():
         assert comps[name].noise_sigma is None
 
 
-def test_noise_limited_comparisons_say_so_and_still_catch_a_real_error():
+def test_noise_limited_comparisons_are_inconclusive_and_a_real_error_still_fails():
     cam, cov, std = _calibrated(0)
     truth = _truth()
     tol = {k: v[0] for k, v in DEFAULT_TOLERANCES.items()}
@@ -164,15 +164,17 @@ def test_noise_limited_comparisons_say_so_and_still_catch_a_real_error():
     rms = comps["distortion_mapping_rms"]
     # these views fix the focal length to about 0.2 %: ~1 px at the sensor corner
     assert rms.noise_sigma > tol["distortion_mapping_rms_px"] / 3
-    assert rms.tolerance == pytest.approx(3 * rms.noise_sigma)
-    assert "cannot resolve" in rms.detail
-    assert all(c.passed for c in comps.values())
+    # the tolerance stays as asked; the verdict says the views cannot tell
+    assert rms.tolerance == tol["distortion_mapping_rms_px"]
+    assert rms.verdict == "inconclusive" and not rms.passed
+    assert f"σ {rms.noise_sigma:.3g} px" in rms.detail  # the reason names the spread
+    assert not [c.name for c in comps.values() if c.verdict == "fail"]
     # a model whose focal length is 6 sigma off (and more than the tolerance) fails
     off = cam.K.copy()
     off[0, 0] *= 1 + 6 * std["fx"] / cam.K[0, 0]
     off[1, 1] *= 1 + 6 * std["fy"] / cam.K[1, 1]
     bad = CameraIntrinsics("pinhole5", off, cam.dist, SIZE)
     comps = _by_name(_model_comparisons(bad, truth, _Sensor(), tol, std, cov)[0])
-    assert not comps["focal_length_fx"].passed
-    assert not comps["distortion_mapping_max"].passed
-    assert not comps["projection_difference_rms"].passed
+    assert comps["focal_length_fx"].verdict == "fail"
+    assert comps["distortion_mapping_max"].verdict != "pass"
+    assert comps["projection_difference_rms"].verdict != "pass"

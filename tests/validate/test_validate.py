@@ -59,8 +59,14 @@ def test_double_gauss_passes_with_defaults(dgauss_default):
     assert None not in value.values(), value  # None: not finite
     worse = {n: value[n] for n, b in DEFAULT_QUALITY.items() if not value[n] <= b}
     assert not worse, worse
-    failed = [c.name for c in r.comparisons if not c.passed]
-    assert r.passed, failed
+    # nothing fails; a comparison the views cannot resolve (σ over a third of its
+    # tolerance) is inconclusive and says so, and every other one passes
+    verdicts = {c.name: c.verdict for c in r.comparisons}
+    assert "fail" not in verdicts.values(), verdicts
+    for c in r.comparisons:
+        resolved = c.noise_sigma is None or c.noise_sigma <= c.tolerance / 3
+        assert c.verdict == ("pass" if resolved else "inconclusive"), (c.name, c.detail)
+    assert r.verdict == ("pass" if set(verdicts.values()) == {"pass"} else "inconclusive")
     names = {c.name for c in r.comparisons}
     assert {
         "focal_length_fx",
@@ -81,17 +87,21 @@ def test_double_gauss_passes_with_defaults(dgauss_default):
 
 
 @pytest.mark.slow
-def test_telephoto_passes_with_its_noise_limits_marked():
-    """The telephoto's boards fix its focal length to ~0.2 %: its mapping limits say so."""
+def test_telephoto_says_what_its_views_cannot_resolve():
+    """The telephoto's boards fix its focal length to ~0.2 %: its mapping comparisons say so."""
     r = validate("telephoto.250mm")
     by = {c.name: c for c in r.comparisons}
-    assert r.passed, {n: (c.value, c.tolerance) for n, c in by.items() if not c.passed}
+    assert not [n for n, c in by.items() if c.verdict == "fail"]
+    assert r.verdict == "inconclusive" and r.exit_code == 3
     f_px = r.settings["f_eq_mm"] / r.settings["pixel_pitch_mm"]
     corner_px = 0.5 * math.hypot(*r.settings["image_size"])
     fx_sigma_px = by["focal_length_fx"].noise_sigma / 100 * f_px
     for name in ("distortion_mapping_rms", "projection_difference_rms"):
         c = by[name]
-        assert c.tolerance == pytest.approx(3 * c.noise_sigma) and "cannot resolve" in c.detail
+        # the tolerance as asked; σ over a third of it: inconclusive, with the reason
+        assert c.tolerance == DEFAULT_TOLERANCES[f"{name}_px"][0]
+        assert c.noise_sigma > c.tolerance / 3 and c.verdict == "inconclusive", c.detail
+        assert f"σ {c.noise_sigma:.3g} px" in c.detail
     # the mapping's spread at the corner is at least the focal length's share of it
     assert by["distortion_mapping_max"].noise_sigma >= 0.9 * fx_sigma_px * corner_px / f_px
     # and the value itself is within what the noise allows, not far inside it
@@ -108,7 +118,8 @@ def test_report_files(dgauss_default, tmp_path):
     )
     report = json.loads((out / "report.json").read_text())
     jsonschema.validate(report, json.loads(SCHEMA.read_text()))
-    assert report["passed"] is True
+    assert report["verdict"] == dgauss_default.verdict != "fail"
+    assert report["passed"] is (report["verdict"] == "pass")
     assert report["lenses"][0]["settings"]["lens"]["sha256"]
     junit = ET.parse(out / "junit.xml").getroot()
     suite = junit.find("testsuite")
@@ -137,12 +148,24 @@ def test_report_files_of_a_small_run(tmp_path):
     )
     report = json.loads((out / "report.json").read_text())
     jsonschema.validate(report, json.loads(SCHEMA.read_text()))
-    failed = [c for c in report["comparisons"] if not c["passed"]]
-    assert report["passed"] is (not failed)
+    verdicts = [c["verdict"] for c in report["comparisons"]]
+    assert report["passed"] is (set(verdicts) == {"pass"})
+    assert report["verdict"] == r.verdict == report["lenses"][0]["verdict"]
+    # the small run's views cannot resolve everything: some comparisons say so
+    assert "inconclusive" in verdicts
+    for c in report["comparisons"]:
+        assert c["passed"] is (c["verdict"] == "pass")
+        asked = {"focal_length_fx": "focal_length_pct", "focal_length_fy": "focal_length_pct"}
+        asked["falloff_vs_relative_illumination"] = "falloff_max_abs"
+        key = asked.get(c["name"], f"{c['name']}_px")
+        assert c["tolerance"] == r.settings["tolerances"][key]  # as asked, never raised
     suite = ET.parse(out / "junit.xml").getroot().find("testsuite")
     assert suite.get("name") == "dgauss.50mm"
     assert len(suite.findall("testcase")) == len(report["comparisons"])
-    assert suite.get("failures") == str(len(failed))
+    assert suite.get("failures") == str(verdicts.count("fail"))
+    assert suite.get("skipped") == str(verdicts.count("inconclusive"))
+    skipped = [t.get("name") for t in suite.findall("testcase") if t.find("skipped") is not None]
+    assert skipped == [c["name"] for c in report["comparisons"] if c["verdict"] == "inconclusive"]
     html = (out / "index.html").read_text()
     assert html.count("data:image/png;base64,") >= 5  # lens drawing + four plots
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
