@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 TRACE = ROOT / "camval" / "trace"
 RENDER = ROOT / "camval" / "render"
-_TRACE_SOURCES = (TRACE / "fused.py", TRACE / "tracer.py")
+_TRACE_SOURCES = (TRACE / "fused.py", TRACE / "fused_asphere.py", TRACE / "tracer.py")
 _RENDER_SOURCES = (RENDER / "fused.py", *_TRACE_SOURCES)
 # family: the kernels one process compiles, each (module file, name, the files it
 # compiles in). The geometric render kernel calls the tracer's kernel, so the two go

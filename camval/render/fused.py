@@ -31,7 +31,8 @@ if numba is not None:
 
     _TRACE = Path(__file__).resolve().parents[1] / "trace"
     # the kernels compile in the tracer: numba's cache would keep its old code
-    drop_stale_kernels(__file__, [_TRACE / "fused.py", _TRACE / "tracer.py"])
+    _INLINED = ("fused.py", "fused_asphere.py", "tracer.py")
+    drop_stale_kernels(__file__, [_TRACE / name for name in _INLINED])
 
 PINHOLE, THICK, GEOMETRIC, MAPPED = 0, 1, 2, 3
 FLAT, CHECKER = 0, 1
@@ -124,6 +125,83 @@ def _radiance(target, tp, rot, trans, z_ep, ox, oy, oz, dx, dy, dz):  # pragma: 
     return lum
 
 
+def _pinhole_ray(fx, fy, mp):  # pragma: no cover - compiled
+    """Return the pinhole model's ray from film point (fx, fy): ``(weight, origin, direction)``.
+
+    ``mp``: z_centre, f_eq, N_w. The ray leaves the centre of projection.
+    """
+    n = math.sqrt(fx * fx + fy * fy + mp[1] * mp[1])
+    dx, dy, dz = -fx / n, -fy / n, -mp[1] / n
+    wgt = (math.pi / 4.0) * dz**4 / (mp[2] * mp[2])
+    return wgt, 0.0, 0.0, mp[0], dx, dy, dz
+
+
+def _thick_ray(fx, fy, s2, s3, mp):  # pragma: no cover - compiled
+    """Return the thick-lens model's ray from (fx, fy): ``(weight, origin, direction)``.
+
+    ``mp``: z_H, aperture radius, b, a (inf allowed), N_w. The aperture pair
+    ``(s2, s3)`` maps to a point of the aperture disc (concentric map); the ray leaves
+    it toward the conjugate of the film point.
+    """
+    a2 = 2.0 * s2 - 1.0
+    b2 = 2.0 * s3 - 1.0
+    if a2 == 0.0 and b2 == 0.0:
+        rr, phi = 0.0, 0.0
+    elif abs(a2) > abs(b2):
+        rr, phi = a2, (math.pi / 4) * (b2 / a2)
+    else:
+        rr, phi = b2, (math.pi / 2) - (math.pi / 4) * (a2 / b2)
+    ax = mp[1] * rr * math.cos(phi)
+    ay = mp[1] * rr * math.sin(phi)
+    b = mp[2]
+    if math.isinf(mp[3]):
+        tx, ty, tz = -fx, -fy, -b
+    else:
+        sc = mp[3] / b
+        tx, ty, tz = -fx * sc - ax, -fy * sc - ay, -mp[3]
+    n = math.sqrt(tx * tx + ty * ty + tz * tz)
+    ct = b / math.sqrt(b * b + fx * fx + fy * fy)
+    wgt = (math.pi / 4.0) * ct**4 / (mp[4] * mp[4])
+    return wgt, ax, ay, mp[0], tx / n, ty / n, tz / n
+
+
+def _mapped_ray(fx, fy, mp, radii, bounds):  # pragma: no cover - compiled
+    """Return the mapped model's ray from (fx, fy): ``(weight, origin, direction)``.
+
+    ``mp``: z_centre, radius step; ``radii``: the field angle table (-1 where
+    unreached); ``bounds[:, 0]``: the weight table. Weight 0 (and a placeholder ray)
+    where the film radius is past the table or a field angle it needs is unreached.
+    """
+    nrad = radii.shape[0]
+    r = math.sqrt(fx * fx + fy * fy)
+    pos = r / mp[1]
+    q = min(max(math.floor(pos), 0), nrad - 2)
+    fr = min(max(pos - q, 0.0), 1.0)
+    t0, t1 = radii[q], radii[q + 1]
+    if not (t0 >= 0 and t1 >= 0 and pos <= nrad - 1):
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0
+    th = t0 * (1 - fr) + t1 * fr
+    wgt = bounds[q, 0] * (1 - fr) + bounds[q + 1, 0] * fr
+    if r > 0:
+        c, s = fx / r, fy / r
+    else:
+        c, s = 1.0, 0.0
+    st = math.sin(th)
+    return wgt, 0.0, 0.0, mp[0], -c * st, -s * st, -math.cos(th)
+
+
+def _fresnel_transmittance(eta, cosi, cost):  # pragma: no cover - compiled
+    """Return the unpolarised Fresnel transmittance of a refraction.
+
+    ``eta``: the ratio of the refractive indices (before / after); ``cosi``, ``cost``:
+    the cosines of incidence and refraction (:func:`camval.trace.fused.surface_step`).
+    """
+    ci = abs(cosi)
+    rs = (eta * ci - cost) / (eta * ci + cost)
+    rp = (ci - eta * cost) / (ci + eta * cost)
+    return 1.0 - 0.5 * (rs * rs + rp * rp)
+
+
 def _kernel(  # pragma: no cover - compiled
     out,
     pattern,
@@ -155,7 +233,6 @@ def _kernel(  # pragma: no cover - compiled
     h, w = out.shape
     spp = pattern.shape[0]
     nsurf = zs.shape[0]
-    nrad = radii.shape[0]
     for j in numba.prange(h):
         for i in range(w):
             acc = 0.0
@@ -166,52 +243,11 @@ def _kernel(  # pragma: no cover - compiled
                 dx = dy = 0.0
                 dz = -1.0
                 if model == PINHOLE:
-                    # mp: z_centre, f_eq, N_w
-                    n = math.sqrt(fx * fx + fy * fy + mp[1] * mp[1])
-                    dx, dy, dz = -fx / n, -fy / n, -mp[1] / n
-                    ox, oy, oz = 0.0, 0.0, mp[0]
-                    wgt = (math.pi / 4.0) * dz**4 / (mp[2] * mp[2])
+                    wgt, ox, oy, oz, dx, dy, dz = _pinhole_ray(fx, fy, mp)
                 elif model == THICK:
-                    # mp: z_H, aperture radius, b, a (inf allowed), N_w
-                    a2 = 2.0 * s2 - 1.0
-                    b2 = 2.0 * s3 - 1.0
-                    if a2 == 0.0 and b2 == 0.0:
-                        rr, phi = 0.0, 0.0
-                    elif abs(a2) > abs(b2):
-                        rr, phi = a2, (math.pi / 4) * (b2 / a2)
-                    else:
-                        rr, phi = b2, (math.pi / 2) - (math.pi / 4) * (a2 / b2)
-                    ax = mp[1] * rr * math.cos(phi)
-                    ay = mp[1] * rr * math.sin(phi)
-                    b = mp[2]
-                    if math.isinf(mp[3]):
-                        tx, ty, tz = -fx, -fy, -b
-                    else:
-                        sc = mp[3] / b
-                        tx, ty, tz = -fx * sc - ax, -fy * sc - ay, -mp[3]
-                    n = math.sqrt(tx * tx + ty * ty + tz * tz)
-                    dx, dy, dz = tx / n, ty / n, tz / n
-                    ox, oy, oz = ax, ay, mp[0]
-                    ct = b / math.sqrt(b * b + fx * fx + fy * fy)
-                    wgt = (math.pi / 4.0) * ct**4 / (mp[4] * mp[4])
+                    wgt, ox, oy, oz, dx, dy, dz = _thick_ray(fx, fy, s2, s3, mp)
                 elif model == MAPPED:
-                    # mp: z_centre, radius step; radii: field angle table (-1 where
-                    # unreached); bounds[:, 0]: weight table
-                    r = math.sqrt(fx * fx + fy * fy)
-                    pos = r / mp[1]
-                    q = min(max(math.floor(pos), 0), nrad - 2)
-                    fr = min(max(pos - q, 0.0), 1.0)
-                    t0, t1 = radii[q], radii[q + 1]
-                    if t0 >= 0 and t1 >= 0 and pos <= nrad - 1:
-                        th = t0 * (1 - fr) + t1 * fr
-                        wgt = bounds[q, 0] * (1 - fr) + bounds[q + 1, 0] * fr
-                        if r > 0:
-                            c, s = fx / r, fy / r
-                        else:
-                            c, s = 1.0, 0.0
-                        st = math.sin(th)
-                        dx, dy, dz = -c * st, -s * st, -math.cos(th)
-                        ox, oy, oz = 0.0, 0.0, mp[0]
+                    wgt, ox, oy, oz, dx, dy, dz = _mapped_ray(fx, fy, mp, radii, bounds)
                 else:
                     x, y, z, dx, dy, dz, pre = _geometric_ray(fx, fy, s2, s3, mp, radii, bounds)
                     alive = pre > 0
@@ -237,11 +273,7 @@ def _kernel(  # pragma: no cover - compiled
                             alive = False
                             break
                         if fresnel and not skip[kk]:
-                            eta = etas[kk]
-                            ci = abs(cosi)
-                            rs = (eta * ci - cost) / (eta * ci + cost)
-                            rp = (ci - eta * cost) / (ci + eta * cost)
-                            trans_f *= 1.0 - 0.5 * (rs * rs + rp * rp)
+                            trans_f *= _fresnel_transmittance(etas[kk], cosi, cost)
                     if alive:
                         wgt = pre * trans_f
                         ox, oy, oz = x, y, z
@@ -335,6 +367,12 @@ if numba is not None:
     _radiance = numba.njit(inline="always", error_model="numpy")(_radiance)
     _geometric_ray = numba.njit(inline="always", error_model="numpy")(_geometric_ray)
     _film_sample = numba.njit(inline="always", error_model="numpy")(_film_sample)
+    _pinhole_ray = numba.njit(inline="always", error_model="numpy")(_pinhole_ray)
+    _thick_ray = numba.njit(inline="always", error_model="numpy")(_thick_ray)
+    _mapped_ray = numba.njit(inline="always", error_model="numpy")(_mapped_ray)
+    _fresnel_transmittance = numba.njit(inline="always", error_model="numpy")(
+        _fresnel_transmittance
+    )
 # numba's on-disk cache is keyed on this file's timestamp only: the tracer code these
 # kernels compile in does not invalidate it, so drop_stale_kernels (top) does.
 render_kernel = (
