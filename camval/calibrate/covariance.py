@@ -1,11 +1,12 @@
 """The covariance of a calibration's intrinsics, from the Jacobian of every residual.
 
-OpenCV reports per-parameter standard deviations only (none for the fisheye
-model), from the pseudo-inverse of an unscaled ``JᵀJ``. This module builds the
-full Jacobian of the reprojection residuals with respect to the intrinsics and
-every view's pose (OpenCV's own analytic derivatives, ``projectPoints``), scales
-its columns to unit norm, and inverts by SVD: ``Σ = σ² (JᵀJ)⁻¹`` with
-``σ² = SSE / (m - n)``, the intrinsic block of it.
+:func:`intrinsic_covariance` is the intrinsics' block of
+:func:`camval.calibrate.uncertainty.parameter_covariance` for a
+:class:`~camval.calibrate.results.CalibrationResult` and its detections: the
+Jacobian of the reprojection residuals with respect to the intrinsics and every
+view's pose (OpenCV's own analytic derivatives), ``Σ = σ² (JᵀJ)⁻¹`` with
+``σ² = SSE / (m - n)``. The rest carries such a covariance through other
+functions (first order) for the comparisons' spreads.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from camval.calibrate.opencv import CalibrationError, CalibrationResult, corners_used
+from camval.calibrate.uncertainty import intrinsic_names_for, parameter_covariance
 from camval.detect.checkerboard import Detection
 
 __all__ = [
@@ -31,11 +33,7 @@ __all__ = [
 
 def intrinsic_names(result: CalibrationResult) -> list[str]:
     """Names of the intrinsics in the order of :func:`intrinsic_vector`."""
-    if result.camera_model == "fisheye":
-        return ["fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4"]
-    from camval.calibrate.opencv import _INTRINSIC_NAMES
-
-    return _INTRINSIC_NAMES[: 4 + len(result.dist)]
+    return list(intrinsic_names_for(result.camera_model, len(result.dist)))[: 4 + len(result.dist)]
 
 
 def intrinsic_vector(result: CalibrationResult) -> np.ndarray:
@@ -111,50 +109,12 @@ def intrinsic_covariance(
         left out here too.
     corners_mm : ndarray of shape (N, 3)
     """
-    import cv2
-
     if result.camera_model == "omnidir":
         raise CalibrationError("the covariance is computed for pinhole and fisheye models only")
-    nd = len(result.dist)
-    ni = 4 + nd
     used = [d for d in corners_used(detections, result) if d is not None]
-    nv = len(used)
-    blocks, residuals = [], []
-    for k, (d, r, t) in enumerate(zip(used, result.rvecs, result.tvecs, strict=True)):
-        obj = np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64)
-        rows = np.zeros((2 * len(obj), ni + 6 * nv))
-        if result.camera_model == "fisheye":
-            p, jac = cv2.fisheye.projectPoints(
-                obj.reshape(-1, 1, 3),
-                np.asarray(r, float),
-                np.asarray(t, float),
-                result.K,
-                result.dist,
-            )
-            # columns: f (2), c (2), k (4), rvec (3), tvec (3), alpha (1, fixed)
-            rows[:, :ni] = jac[:, :8]
-            rows[:, ni + 6 * k : ni + 6 * k + 6] = jac[:, 8:14]
-        else:
-            p, jac = cv2.projectPoints(
-                obj, np.asarray(r, float), np.asarray(t, float), result.K, result.dist
-            )
-            # columns: rvec (3), tvec (3), f (2), c (2), dist (all of OpenCV's 14)
-            rows[:, :4] = jac[:, 6:10]
-            rows[:, 4:ni] = jac[:, 10 : 10 + nd]
-            rows[:, ni + 6 * k : ni + 6 * k + 6] = jac[:, :6]
-        blocks.append(rows)
-        residuals.append((p.reshape(-1, 2) - d.corners_px).ravel())
-    J = np.concatenate(blocks)
-    res = np.concatenate(residuals)
-    m, n = J.shape
-    if m <= n:
-        raise CalibrationError(f"{m} residuals cannot determine {n} parameters")
-    sigma2 = float(res @ res) / (m - n)
-    scale = np.linalg.norm(J, axis=0)
-    scale[scale == 0] = 1.0
-    Js = J / scale
-    _, s, vt = np.linalg.svd(Js, full_matrices=False)
-    keep_s = s > s[0] * 1e-12
-    inv = (vt[keep_s].T / s[keep_s] ** 2) @ vt[keep_s]
-    cov = sigma2 * inv / np.outer(scale, scale)
-    return cov[:ni, :ni]
+    obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
+    img = [np.asarray(d.corners_px, dtype=np.float64) for d in used]
+    cov = parameter_covariance(
+        result.camera_model, obj, img, result.K, result.dist, result.rvecs, result.tvecs
+    )
+    return cov.intrinsic_covariance

@@ -6,8 +6,9 @@ Kannala-Brandt fisheye model.
 Input is a list of :class:`~camval.detect.checkerboard.Detection` and the board's
 corner coordinates; boards that were not found are carried as per-view results.
 Output is a frozen :class:`CalibrationResult` with the camera matrix, distortion in
-OpenCV's order, reprojection RMS, per-parameter standard deviations
-(``calibrateCameraExtended``), per-view residuals and outlier views.
+OpenCV's order, reprojection RMS, per-parameter standard deviations (from the
+Jacobian of every residual, :mod:`camval.calibrate.uncertainty`), per-view
+residuals and outlier views.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from typing import NamedTuple
 import numpy as np
 
 from camval.calibrate.results import (
-    _INTRINSIC_NAMES,
     _N_DIST,
     CAMERA_MODELS,
     CalibrationError,
@@ -29,6 +29,7 @@ from camval.calibrate.results import (
     InitialIntrinsics,
     ViewResult,
 )
+from camval.calibrate.uncertainty import parameter_covariance
 from camval.detect.checkerboard import Detection
 
 __all__ = [
@@ -205,7 +206,7 @@ def calibrate_opencv(
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
     img = [np.ascontiguousarray(d.corners_px, dtype=np.float64) for d in used]
     _check_views(obj, img, image_size, detections)
-    rms, K, dist, rvecs, tvecs, std, xi, order = _solve_dropping_failures(
+    rms, K, dist, rvecs, tvecs, xi, order = _solve_dropping_failures(
         used, obj, img, rejected, camera_model, image_size, fix_aspect, guess
     )
     dropped: list[Detection] = []
@@ -223,6 +224,7 @@ def calibrate_opencv(
         proj = project_points(camera_model, o, r, t, K, dist, xi)
         view_rms.append(float(np.sqrt(np.mean(np.sum((proj - p) ** 2, axis=1)))))
     notes = tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected)
+    std = _intrinsic_std(camera_model, obj, img, K, dist, rvecs, tvecs, xi, fix_aspect)
     return CalibrationResult(
         camera_model,
         (w, h),
@@ -236,6 +238,33 @@ def calibrate_opencv(
         xi=xi,
         notes=notes,
     )
+
+
+def _intrinsic_std(
+    camera_model: str,
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    K: np.ndarray,
+    dist: np.ndarray,
+    rvecs: list[np.ndarray],
+    tvecs: list[np.ndarray],
+    xi: float | None,
+    fix_aspect: bool,
+) -> dict[str, float]:
+    """σ of each intrinsic from the covariance of every parameter (intrinsics and poses).
+
+    :func:`camval.calibrate.uncertainty.parameter_covariance`, for every family
+    (OpenCV's own ``stdDeviations`` drop the weak directions of a rational or
+    thin-prism fit, and it gives none for the fisheye and omnidirectional models).
+    Empty when the views leave no residual degree of freedom.
+    """
+    try:
+        cov = parameter_covariance(
+            camera_model, obj, img, K, dist, rvecs, tvecs, xi, fix_aspect=fix_aspect
+        )
+    except CalibrationError:
+        return {}
+    return cov.std()
 
 
 def _measured_view(image: str, rms_px: float, median_px: float) -> ViewResult:
@@ -367,9 +396,8 @@ def _culprit(
 class _Solution(NamedTuple):
     """One OpenCV solve's answer (OpenCV's arrays as it returns them).
 
-    ``std`` is empty for the fisheye and omnidirectional models; ``xi`` is the
-    omnidirectional model's, and ``order`` the indices of the views its solve kept,
-    in order (None for the other models).
+    ``xi`` is the omnidirectional model's, and ``order`` the indices of the views
+    its solve kept, in order (None for the other models).
     """
 
     rms: float
@@ -377,7 +405,6 @@ class _Solution(NamedTuple):
     dist: np.ndarray
     rvecs: list[np.ndarray]
     tvecs: list[np.ndarray]
-    std: dict[str, float]
     xi: float | None
     order: list[int] | None
 
@@ -390,7 +417,7 @@ def _solve(
     fix_aspect: bool,
     guess: InitialIntrinsics | None = None,
 ) -> _Solution:
-    """One OpenCV solve: rms, K, dist, rvecs, tvecs, std, xi, the omnidir view order."""
+    """One OpenCV solve: rms, K, dist, rvecs, tvecs, xi, the omnidir view order."""
     import cv2
 
     w, h = image_size
@@ -442,7 +469,7 @@ def _solve_omnidir(
     )
     order = [q[0] for q in kept]
     rvecs, tvecs = [q[1] for q in kept], [q[2] for q in kept]
-    return _Solution(rms, K, dist, rvecs, tvecs, {}, xi, order)
+    return _Solution(rms, K, dist, rvecs, tvecs, xi, order)
 
 
 def _solve_fisheye(
@@ -455,7 +482,7 @@ def _solve_fisheye(
 ) -> _Solution:
     """``cv2.fisheye.calibrate`` (zero skew, condition check) from ``k0`` and ``d0``.
 
-    OpenCV starts from them only with a guess; it reports no standard deviations.
+    OpenCV starts from them only with a guess.
     """
     import cv2
 
@@ -477,7 +504,7 @@ def _solve_fisheye(
         criteria=crit,
     )
     dist = np.asarray(dist).ravel()
-    return _Solution(rms, K, dist, rvecs, tvecs, {}, None, None)
+    return _Solution(rms, K, dist, rvecs, tvecs, None, None)
 
 
 def _solve_pinhole(
@@ -490,9 +517,11 @@ def _solve_pinhole(
     k0: np.ndarray,
     d0: np.ndarray,
 ) -> _Solution:
-    """``cv2.calibrateCameraExtended`` for a Brown-Conrady model, with its std per intrinsic.
+    """``cv2.calibrateCameraExtended`` for a Brown-Conrady model.
 
-    Starts from ``k0`` and ``d0`` only with a guess.
+    Starts from ``k0`` and ``d0`` only with a guess. OpenCV's ``stdDeviations``
+    are not kept: they drop a rational or thin-prism fit's weak directions
+    (:func:`_intrinsic_std` gives the intrinsics' σ).
     """
     import cv2
 
@@ -507,7 +536,7 @@ def _solve_pinhole(
     if guess is not None:
         flags |= cv2.CALIB_USE_INTRINSIC_GUESS
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
-    rms, K, dist, rvecs, tvecs, std_int, _, _ = cv2.calibrateCameraExtended(
+    rms, K, dist, rvecs, tvecs, *_ = cv2.calibrateCameraExtended(
         [o.astype(np.float64) for o in obj],
         [p.astype(np.float64) for p in img],
         (w, h),
@@ -516,10 +545,5 @@ def _solve_pinhole(
         flags=flags,
         criteria=crit,
     )
-    nd = _N_DIST[camera_model]
-    dist = np.asarray(dist).ravel()[:nd]
-    names = _INTRINSIC_NAMES[: 4 + nd]
-    std = {
-        n: float(v) for n, v in zip(names, np.asarray(std_int).ravel()[: len(names)], strict=True)
-    }
-    return _Solution(rms, K, dist, rvecs, tvecs, std, None, None)
+    dist = np.asarray(dist).ravel()[: _N_DIST[camera_model]]
+    return _Solution(rms, K, dist, rvecs, tvecs, None, None)

@@ -144,7 +144,7 @@ class CalibrationResult:
     Attributes
     ----------
     camera_model : str
-        ``pinhole5``, ``rational8``, ``thinprism12`` or ``fisheye``.
+        ``pinhole5``, ``rational8``, ``thinprism12``, ``fisheye`` or ``omnidir``.
     image_size : tuple of int
         (width, height).
     K : ndarray of shape (3, 3)
@@ -156,8 +156,13 @@ class CalibrationResult:
     rms_px : float
         Reprojection RMS over every corner.
     std : dict of str to float
-        Standard deviation of each intrinsic parameter (empty for fisheye, which
-        OpenCV does not report).
+        Standard deviation of each intrinsic (``fx, fy, cx, cy`` and the
+        distortion's names; the omnidirectional model's ``xi`` last), from the
+        covariance of every parameter, intrinsics and poses, with the noise level
+        from the residuals (:mod:`camval.calibrate.uncertainty`). Right for
+        independent corner errors; corners whose errors are fields over the image
+        (a detector's bias) move the intrinsics more (see
+        :mod:`camval.calibrate.corner_errors`).
     views : list of ViewResult
     rvecs, tvecs : list of ndarray of shape (3,)
         Pose of each found view (board to camera, mm).

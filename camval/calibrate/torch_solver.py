@@ -330,13 +330,17 @@ def _parameter_covariance(
     m, n = r.numel(), theta.numel()
     J = torch.func.jacfwd(residual)(theta)
     sigma2 = cost / max(m - n, 1)
-    # columns scaled to unit norm before the pseudo-inverse: an unscaled JᵀJ of a
-    # rational model reaches condition numbers of 1e20, and pinv then drops directions
-    # that only the scale made weak
+    # columns scaled to unit norm, then the SVD of J itself: an unscaled JᵀJ of a
+    # rational model reaches condition numbers of 1e20, and a pseudo-inverse of even
+    # the scaled JᵀJ (its condition squared) drops the weak directions of a rational
+    # fit (k1-k6 σ 1-2 % of the right ones); as camval.calibrate.uncertainty does
     scale = torch.linalg.vector_norm(J, dim=0)
     scale = torch.where(scale > 0, scale, torch.ones_like(scale))
     Js = J / scale
-    cov = sigma2 * torch.linalg.pinv(Js.T @ Js) / torch.outer(scale, scale)
+    _, s, vt = torch.linalg.svd(Js, full_matrices=False)
+    keep = s > s[0] * 1e-12
+    inv = (vt[keep].T / s[keep] ** 2) @ vt[keep]
+    cov = sigma2 * inv / torch.outer(scale, scale)
     return cov
 
 

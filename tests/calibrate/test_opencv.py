@@ -277,17 +277,22 @@ def test_recovers_known_model_within_reported_std(model, dist):
         # 20 seeds lands in the window is luck (fx: 63 %, cx: 20 % of 20-seed sets):
         # hold the median-based scale, which a few collapsed seeds do not move
         assert all(in_window(v) for v in scale.values()), report
-        # known defect, pinned (seeds 0-19: RMS cx 3.97, cy 8.09; 11 is the worst): this
-        # fails once it is fixed
-        assert rms["cx"] > Z_WINDOW[1] and rms["cy"] > Z_WINDOW[1], report
+        # The collapse was OpenCV's stdDeviations (seeds 0-19: RMS cx 3.97, cy 8.09);
+        # the std is now camval's (camval.calibrate.uncertainty, column-scaled SVD):
+        # RMS fx 1.14 fy 1.11 cx 1.68 cy 1.12. What is left is the linearisation at
+        # k4-k6 of +-1e3 (seed 7: cx z 4.7; seed 11: cy -3.2), not the inverse
+        assert all(in_window(rms[n]) for n in ("fx", "fy", "cy")), report
+        assert rms["cx"] < 2.0, report
     else:
         # Known defect, pinned: with s1-s4 the principal point is all but unidentifiable
         # (at the truth its Cramer-Rao bound is ~230 px in cx and ~200 px in cy, against
         # 3 and 2 px without the prism terms), and OpenCV's std, linearised at each fit
         # (and pseudo-inverted as for rational8), says 10-50 px, under 1 px on some
         # seeds, for errors of 10-160 px. Seeds 0-19: z RMS cx 13.6, cy 16.4, and even
-        # the median-based scale is 3.0, 2.5; over 100 seeds the RMS is 133, 115. These
-        # assertions fail once it is fixed.
+        # the median-based scale is 3.0, 2.5; over 100 seeds the RMS is 133, 115. With
+        # camval's std (no pseudo-inverse collapse) still cx 10.1, cy 14.8, scale 2.9,
+        # 2.4: the fit's linearisation, not its inverse (at the truth the bound is
+        # ~230 px). These assertions fail once it is fixed.
         assert rms["cx"] > 2 * Z_WINDOW[1] and rms["cy"] > 2 * Z_WINDOW[1], report
         assert scale["cx"] > Z_WINDOW[1] and scale["cy"] > Z_WINDOW[1], report
         # fx, fy are understated by ~1.5x here (over 100 seeds: RMS 1.7, median-based
