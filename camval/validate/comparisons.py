@@ -18,7 +18,7 @@ import numpy as np
 from camval.calibrate.opencv import CalibrationResult
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import Checkerboard
-from camval.trace.analysis import relative_illumination
+from camval.trace.analysis import aperture_sigma, relative_illumination
 from camval.trace.mapping import LensTruth
 from camval.trace.system import OpticalSystem
 from camval.validate.compare import (
@@ -342,12 +342,18 @@ def falloff_comparison(
     fall: Any,
     tol: dict[str, float],
     seed: int,
+    *,
+    real_lens: bool = False,
 ) -> tuple[Comparison, dict[str, Any]]:
     """Compare the measured falloff with the traced relative illumination, over the sensor.
 
     The measured falloff is the flat field's radial profile about the fitted centre
     (:class:`camval.calibrate.vignetting.VignettingResult`); the r⁶ polynomial's
     departure from it is reported alongside (a correction format, not the lens).
+    ``real_lens``: the flat field is a real lens's, so where the lens file's clear
+    apertures are estimates the traced falloff carries their σ
+    (:func:`camval.trace.analysis.aperture_sigma`); a render through the file itself
+    has none.
     """
     top = min(truth.height_px[-1], sensor.half_diagonal_mm / sensor.pixel_pitch_mm)
     if fall.profile_radius_px:
@@ -374,13 +380,19 @@ def falloff_comparison(
             else f"flare {fall.flare_offset:.3g}"
         )
     )
-    comp = Comparison(
-        "falloff_vs_relative_illumination",
-        fdiff,
-        tol["falloff_max_abs"],
-        "",
-        fdiff <= tol["falloff_max_abs"],
-        detail,
+    sigma = None
+    if real_lens and system.prescription.semi_diameter_rel_sigma > 0:
+        spread = aperture_sigma(
+            system,
+            heights=15,
+            max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
+            samples=128,
+            seed=seed,
+        )
+        sigma = float(spread[int(np.argmax(np.nan_to_num(diff, nan=-1.0)))])
+        detail += f"; the lens file's clear apertures are estimates: σ {sigma:.3g}"
+    comp = judged(
+        "falloff_vs_relative_illumination", fdiff, tol["falloff_max_abs"], sigma, "", detail
     )
     data = {
         "radius_px": radii_px.tolist(),

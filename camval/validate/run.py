@@ -496,7 +496,9 @@ def compare_real(
     if flatfield:
         flats = [read_flat_field(str(f)) for f in flatfield]
         fall = fit_vignetting(flats)
-        comp, data["falloff"] = falloff_comparison(system, truth, sensor, fall, tol, 0)
+        comp, data["falloff"] = falloff_comparison(
+            system, truth, sensor, fall, tol, 0, real_lens=True
+        )
         comps.append(comp)
         data["thumbnails"].append(thumbnail(flats[0], f"{Path(flatfield[0]).name}: the flat field"))
     data["residuals"] = (
