@@ -165,6 +165,7 @@ def validate(
     comps, data = model_comparisons(
         cam, truth, sensor, tol, cal.std, covariance_or_none(cal, dets, scene.board.corners_mm)
     )
+    comps = [_with_views_needed(c, sum(v.found for v in cal.views)) for c in comps]
     comps.append(reprojection_comparison(cal, tol))
     comps.append(_non_centrality_comparison(scene.nc, truth, tol))
     # falloff: flat field through the same lens (and model, and the samples per pixel
@@ -222,6 +223,23 @@ def _board_distances(nc: NonCentrality) -> dict[str, float]:
         "nearest": nc.distance_range_mm[0],
         "farthest": nc.distance_range_mm[1],
     }
+
+
+def _with_views_needed(c: Comparison, views: int) -> Comparison:
+    """Add to an unresolved comparison how many views of this design would resolve it.
+
+    A comparison whose σ exceeds a third of its tolerance could be resolved by more
+    views of the same design (σ falls as 1/√views): ``views (3σ / tolerance)²``.
+    Where that is more than four times as many, the design, not the count, is
+    what must change (more tilt, nearer boards, a bigger board).
+    """
+    if c.verdict != "inconclusive" or not c.noise_sigma or c.noise_sigma <= c.tolerance / 3:
+        return c
+    needed = math.ceil(views * (3 * c.noise_sigma / c.tolerance) ** 2)
+    hint = f"about {needed} views of this design would resolve it (σ falls as 1/√views)"
+    if needed > 4 * views:
+        hint += "; more tilt, nearer or bigger boards would need fewer"
+    return replace(c, detail=f"{c.detail}; {hint}")
 
 
 def _setting_figures(system: OpticalSystem) -> dict[str, Any]:

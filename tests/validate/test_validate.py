@@ -151,8 +151,17 @@ def test_report_files_of_a_small_run(tmp_path):
     verdicts = [c["verdict"] for c in report["comparisons"]]
     assert report["passed"] is (set(verdicts) == {"pass"})
     assert report["verdict"] == r.verdict == report["lenses"][0]["verdict"]
-    # the small run's views cannot resolve everything: some comparisons say so
+    # the small run's views cannot resolve everything: some comparisons say so, and
+    # how many views of this design would (sigma falls as 1 / sqrt(views))
     assert "inconclusive" in verdicts
+    views = sum(v["found"] for v in r.settings["calibration"]["views"])
+    unresolved = [
+        c for c in report["comparisons"] if c["sigma"] and c["sigma"] > c["tolerance"] / 3
+    ]
+    assert unresolved
+    for c in unresolved:
+        needed = math.ceil(views * (3 * c["sigma"] / c["tolerance"]) ** 2)
+        assert f"about {needed} views of this design would resolve it" in c["detail"], c
     for c in report["comparisons"]:
         assert c["passed"] is (c["verdict"] == "pass")
         asked = {"focal_length_fx": "focal_length_pct", "focal_length_fy": "focal_length_pct"}
