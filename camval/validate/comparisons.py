@@ -39,7 +39,6 @@ __all__ = [
     "judge",
     "judged",
     "model_comparisons",
-    "noise_limited",
     "overall_verdict",
     "reprojection_comparison",
     "residual_vectors",
@@ -166,18 +165,6 @@ class LensValidation:
         }
 
 
-def noise_limited(
-    name: str,
-    value: float,
-    tolerance: float,
-    sigma: float | None,
-    unit: str,
-    detail: str,
-) -> Comparison:
-    """Build a comparison judged against its tolerance with the calibration's σ (:func:`judge`)."""
-    return judged(name, value, tolerance, sigma, unit, detail)
-
-
 def covariance_or_none(
     cal: CalibrationResult, dets: list[Any], corners_mm: np.ndarray
 ) -> np.ndarray | None:
@@ -237,7 +224,7 @@ def _focal_and_centre(
         sigma_pct = 100 * std[axis] / scale / f_true if std and axis in std else None
         extra = f" ± {std[axis]:.3g}" if std and axis in std else ""
         out.append(
-            noise_limited(
+            judged(
                 f"focal_length_{axis}",
                 err,
                 tol["focal_length_pct"],
@@ -251,7 +238,7 @@ def _focal_and_centre(
     dpp = math.hypot(cam.K[0, 2] - cu, cam.K[1, 2] - cv)
     sigma_pp = math.hypot(std.get("cx", 0.0), std.get("cy", 0.0)) if std else None
     out.append(
-        noise_limited(
+        judged(
             "principal_point",
             dpp,
             tol["principal_point_px"],
@@ -293,7 +280,7 @@ def _mapping_comparisons(
             float(np.sqrt(np.mean(s_proj**2))),
         ]
     out = [
-        noise_limited(name, value, tol[f"{name}_px"], sigma, "px", detail)
+        judged(name, value, tol[f"{name}_px"], sigma, "px", detail)
         for (name, value, detail), sigma in zip(
             (
                 (
