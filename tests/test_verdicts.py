@@ -69,3 +69,13 @@ def test_a_lens_and_a_run_take_the_most_serious_verdict():
     # reports written before verdicts existed: passed alone
     assert verdict_of({"passed": True}) == "pass"
     assert verdict_of({"comparisons": [{"passed": True}, {"passed": False}]}) == "fail"
+
+
+def test_a_catalog_run_exits_with_its_most_serious_entry():
+    from camval.scale.tasks import INTERNAL_ERROR, run_exit_code
+
+    assert run_exit_code([0, 3, 0]) == 3  # inconclusive, nothing failed
+    assert run_exit_code([3, 1, 0]) == 1  # a failure outranks an inconclusive entry
+    assert run_exit_code([1, 2]) == 2  # a bad input outranks a failure
+    assert run_exit_code([2, INTERNAL_ERROR, 1]) == INTERNAL_ERROR == 4
+    assert run_exit_code([]) == 0

@@ -409,3 +409,16 @@ def test_top_level_python_api(tmp_path):
     fs.release()
     r = camval.check_model("dgauss.50mm", claimed, pixel_um=20.0)
     assert isinstance(r, LensValidation) and not r.passed
+
+
+def test_the_cli_exit_code_and_marks_follow_the_verdicts(tmp_path, capsys):
+    args = ["--size", "320x240", "--pixel-um", "80", "--poses", "6", "--spp", "4"]
+    code = main(["validate", "dgauss.50mm", *args, "--f-number", "5.6", "-o", str(tmp_path / "r")])
+    out = capsys.readouterr().out
+    report = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert code == {"pass": 0, "fail": 1, "inconclusive": 3}[report["verdict"]]
+    word = {"pass": "PASSED", "fail": "FAILED", "inconclusive": "INCONCLUSIVE"}
+    assert f"dgauss.50mm: {word[report['verdict']]}" in out
+    marks = {"pass": "ok  ", "fail": "FAIL", "inconclusive": "??  "}
+    for c in report["comparisons"]:
+        assert f"  {marks[c['verdict']]} {c['name']}" in out, c["name"]
