@@ -190,14 +190,23 @@ def _vignetting(
         lf = vignetting_gain(v, ri.image_height_mm / top)
         diff = lf - ri.relative_illumination
         # the truth's own 1σ where the lens file's clear apertures are estimates
-        sigma = aperture_sigma(p, heights=21, max_height_mm=top, f_number=f_number, focus_mm=focus)
-        worst = int(np.argmax(np.abs(diff)))
+        truth_sigma = None
+        if p.semi_diameter_rel_sigma > 0:
+            sigma = aperture_sigma(
+                p,
+                heights=21,
+                max_height_mm=top,
+                f_number=f_number,
+                focus_mm=focus,
+                nominal=ri.relative_illumination,
+            )
+            truth_sigma = float(sigma[int(np.argmax(np.abs(diff)))])
         out.append(
             {
                 "f_number": f_number,
                 "distance_m": distance_m,
                 "max_difference": float(np.max(np.abs(diff))),
-                "truth_sigma": float(sigma[worst]) if p.semi_diameter_rel_sigma > 0 else None,
+                "truth_sigma": truth_sigma,
                 "curve": [
                     {"image_height_mm": float(a), "prescription": float(b), "lensfun": float(c)}
                     for a, b, c in zip(

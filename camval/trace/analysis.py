@@ -367,6 +367,7 @@ def aperture_sigma(
     focus_mm: float | None = None,
     samples: int = 128,
     seed: int = 0,
+    nominal: np.ndarray | None = None,
 ) -> np.ndarray:
     """1σ of the relative illumination that estimated clear apertures leave, shape (heights,).
 
@@ -375,7 +376,9 @@ def aperture_sigma(
     traced again with every aperture but the stop's narrowed by δ (the same
     pupil samples, so the sampling noise cancels); its difference from the nominal
     trace is the σ. Narrowed, not widened: the derived apertures pass the whole
-    beam, so a real mount can only clip more of it. Zero where δ is 0.
+    beam, so a real mount can only clip more of it. Zero where δ is 0. ``nominal``:
+    the nominal trace's relative illumination at the same heights, samples and
+    seed, where the caller has it already (it is not traced again).
     """
     from dataclasses import replace
 
@@ -392,5 +395,6 @@ def aperture_sigma(
         replace(p, surfaces=surfaces), f_number=system.f_number, focus_mm=system.focus_mm
     )
     kw = {"heights": heights, "max_height_mm": max_height_mm, "samples": samples, "seed": seed}
-    nominal = relative_illumination(system, **kw).relative_illumination
+    if nominal is None:
+        nominal = relative_illumination(system, **kw).relative_illumination
     return np.abs(relative_illumination(narrowed, **kw).relative_illumination - nominal)

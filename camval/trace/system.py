@@ -62,11 +62,6 @@ class OpticalSystem:
     _family: dict[Setting, OpticalSystem] = field(repr=False, compare=False)
 
     @property
-    def setting(self) -> Setting:
-        """``(f_number, focus_mm, wavelength_nm)``, the key of this system among its siblings."""
-        return (self.f_number, self.focus_mm, self.wavelength_nm)
-
-    @property
     def name(self) -> str:
         """The lens's name."""
         return self.prescription.name

@@ -375,6 +375,7 @@ def falloff_comparison(
             max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
             samples=128,
             seed=seed,
+            nominal=ri.relative_illumination,
         )
         sigma = float(spread[int(np.argmax(np.nan_to_num(diff, nan=-1.0)))])
         detail += f"; the lens file's clear apertures are estimates: σ {sigma:.3g}"
