@@ -115,6 +115,13 @@ def intrinsic_covariance(
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
     img = [np.asarray(d.corners_px, dtype=np.float64) for d in used]
     cov = parameter_covariance(
-        result.camera_model, obj, img, result.K, result.dist, result.rvecs, result.tvecs
+        result.camera_model,
+        obj,
+        img,
+        result.K,
+        result.dist,
+        result.rvecs,
+        result.tvecs,
+        held_zero=result.held_zero,
     )
     return cov.intrinsic_covariance

@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 
 from camval.calibrate.results import (
+    _INTRINSIC_NAMES,
     _N_DIST,
     CAMERA_MODELS,
     CalibrationError,
@@ -176,6 +177,7 @@ def calibrate_opencv(
     camera_model: CameraModel = "pinhole5",
     fix_aspect: bool = False,
     guess: InitialIntrinsics | None = None,
+    held_zero: tuple[str, ...] = (),
 ) -> CalibrationResult:
     """Calibrate a camera from board detections with OpenCV.
 
@@ -192,22 +194,29 @@ def calibrate_opencv(
     guess : InitialIntrinsics, optional
         Start the solver from these intrinsics (OpenCV's intrinsic-guess flags)
         instead of its own initialisation.
+    held_zero : tuple of str
+        Distortion terms of the ``pinhole5`` model held at zero instead of solved
+        (any of ``k1``, ``k2``, ``k3``, and ``p1`` with ``p2``): for a lens whose
+        mapping needs fewer terms than the family has, so that the views are not
+        spent on terms the lens does not have.
 
     Raises
     ------
     CalibrationError
-        Fewer than three usable views, all views fronto-parallel, or a solver failure.
+        Fewer than three usable views, all views fronto-parallel, a solver
+        failure, or terms to hold that the model cannot hold.
     """
     if camera_model not in CAMERA_MODELS:
         raise CalibrationError(
             f"unknown camera model {camera_model!r}; use one of {', '.join(CAMERA_MODELS)}"
         )
+    held = _Held(fix_aspect, _checked_held(camera_model, held_zero))
     used, rejected = usable_views(detections)
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
     img = [np.ascontiguousarray(d.corners_px, dtype=np.float64) for d in used]
     _check_views(obj, img, image_size, detections)
     rms, K, dist, rvecs, tvecs, xi, order = _solve_dropping_failures(
-        used, obj, img, rejected, camera_model, image_size, fix_aspect, guess
+        used, obj, img, rejected, camera_model, image_size, held, guess
     )
     dropped: list[Detection] = []
     if order is not None:
@@ -224,7 +233,7 @@ def calibrate_opencv(
         proj = project_points(camera_model, o, r, t, K, dist, xi)
         view_rms.append(float(np.sqrt(np.mean(np.sum((proj - p) ** 2, axis=1)))))
     notes = tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected)
-    std = _intrinsic_std(camera_model, obj, img, K, dist, rvecs, tvecs, xi, fix_aspect)
+    std = _intrinsic_std(camera_model, obj, img, K, dist, rvecs, tvecs, xi, held)
     return CalibrationResult(
         camera_model,
         (w, h),
@@ -237,7 +246,38 @@ def calibrate_opencv(
         tvecs,
         xi=xi,
         notes=notes,
+        held_zero=held.zero,
     )
+
+
+class _Held(NamedTuple):
+    """What a solve holds instead of solving: the aspect ratio, distortion terms at zero."""
+
+    aspect: bool
+    zero: tuple[str, ...]
+
+
+# OpenCV's flag holding each Brown-Conrady term (p1 and p2 go together)
+_HOLD_FLAGS = {"k1": "CALIB_FIX_K1", "k2": "CALIB_FIX_K2", "k3": "CALIB_FIX_K3"}
+
+
+def _checked_held(camera_model: str, held_zero: tuple[str, ...]) -> tuple[str, ...]:
+    """Return the terms to hold at zero in OpenCV's order, or raise a clear error."""
+    names = set(held_zero)
+    if not names:
+        return ()
+    if camera_model != "pinhole5":
+        raise CalibrationError(
+            f"holding distortion terms at zero is offered for pinhole5, not {camera_model}"
+        )
+    unknown = names - {"k1", "k2", "k3", "p1", "p2"}
+    if unknown:
+        raise CalibrationError(
+            f"cannot hold {', '.join(sorted(unknown))} at zero: pinhole5 has k1 k2 p1 p2 k3"
+        )
+    if len(names & {"p1", "p2"}) == 1:
+        raise CalibrationError("p1 and p2 are held at zero together (OpenCV's zero-tangent flag)")
+    return tuple(n for n in ("k1", "k2", "p1", "p2", "k3") if n in names)
 
 
 def _intrinsic_std(
@@ -249,7 +289,7 @@ def _intrinsic_std(
     rvecs: list[np.ndarray],
     tvecs: list[np.ndarray],
     xi: float | None,
-    fix_aspect: bool,
+    held: _Held,
 ) -> dict[str, float]:
     """σ of each intrinsic from the covariance of every parameter (intrinsics and poses).
 
@@ -260,7 +300,16 @@ def _intrinsic_std(
     """
     try:
         cov = parameter_covariance(
-            camera_model, obj, img, K, dist, rvecs, tvecs, xi, fix_aspect=fix_aspect
+            camera_model,
+            obj,
+            img,
+            K,
+            dist,
+            rvecs,
+            tvecs,
+            xi,
+            fix_aspect=held.aspect,
+            held_zero=held.zero,
         )
     except CalibrationError:
         return {}
@@ -321,7 +370,7 @@ def _solve_dropping_failures(
     rejected: dict[int, str],
     camera_model: str,
     image_size: tuple[int, int],
-    fix_aspect: bool,
+    held: _Held,
     guess: InitialIntrinsics | None,
 ) -> _Solution:
     """Solve; while OpenCV fails, drop the one view it fails on (:func:`_culprit`) and retry.
@@ -337,9 +386,9 @@ def _solve_dropping_failures(
     """
     while True:
         try:
-            return _solve(camera_model, obj, img, image_size, fix_aspect, guess)
+            return _solve(camera_model, obj, img, image_size, held, guess)
         except _SolverFailure as exc:
-            culprit = _culprit(exc, camera_model, obj, img, image_size, fix_aspect, guess)
+            culprit = _culprit(exc, camera_model, obj, img, image_size, held, guess)
             if culprit is None or len(used) - 1 < 3:
                 names = ", ".join(d.image or "?" for d in used)
                 raise CalibrationError(
@@ -364,7 +413,7 @@ def _culprit(
     obj: list[np.ndarray],
     img: list[np.ndarray],
     image_size: tuple[int, int],
-    fix_aspect: bool,
+    held: _Held,
     guess: InitialIntrinsics | None,
 ) -> int | None:
     """Find the one view without which the solver succeeds (OpenCV may name it), or None."""
@@ -384,7 +433,7 @@ def _culprit(
                 obj[:k] + obj[k + 1 :],
                 img[:k] + img[k + 1 :],
                 image_size,
-                fix_aspect,
+                held,
                 guess,
             )
         except _SolverFailure:
@@ -414,7 +463,7 @@ def _solve(
     obj: list[np.ndarray],
     img: list[np.ndarray],
     image_size: tuple[int, int],
-    fix_aspect: bool,
+    held: _Held,
     guess: InitialIntrinsics | None = None,
 ) -> _Solution:
     """One OpenCV solve: rms, K, dist, rvecs, tvecs, xi, the omnidir view order."""
@@ -431,7 +480,7 @@ def _solve(
             return _solve_omnidir(obj, img, image_size, guess, k0, d0)
         if camera_model == "fisheye":
             return _solve_fisheye(obj, img, image_size, guess, k0, d0)
-        return _solve_pinhole(camera_model, obj, img, image_size, fix_aspect, guess, k0, d0)
+        return _solve_pinhole(camera_model, obj, img, image_size, held, guess, k0, d0)
     except cv2.error as exc:
         raise _SolverFailure(str(exc.err or exc)) from None
 
@@ -512,7 +561,7 @@ def _solve_pinhole(
     obj: list[np.ndarray],
     img: list[np.ndarray],
     image_size: tuple[int, int],
-    fix_aspect: bool,
+    held: _Held,
     guess: InitialIntrinsics | None,
     k0: np.ndarray,
     d0: np.ndarray,
@@ -531,8 +580,12 @@ def _solve_pinhole(
         flags |= cv2.CALIB_RATIONAL_MODEL
     if camera_model == "thinprism12":
         flags |= cv2.CALIB_THIN_PRISM_MODEL
-    if fix_aspect:
+    if held.aspect:
         flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    for name in held.zero:
+        # held at zero, also where a guess starts the solve
+        d0[_INTRINSIC_NAMES.index(name) - 4] = 0.0
+        flags |= getattr(cv2, _HOLD_FLAGS.get(name, "CALIB_ZERO_TANGENT_DIST"))
     if guess is not None:
         flags |= cv2.CALIB_USE_INTRINSIC_GUESS
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)

@@ -21,6 +21,7 @@ __all__ = [
     "CameraIntrinsics",
     "CameraModel",
     "InitialIntrinsics",
+    "OutlierRejection",
     "ViewResult",
 ]
 
@@ -98,6 +99,48 @@ class InitialIntrinsics:
         return d
 
 
+@dataclass(frozen=True)
+class OutlierRejection:
+    """What iterative outlier rejection by the estimated noise did.
+
+    Attributes
+    ----------
+    sigma_px : float
+        The residual spread per axis of the inliers at the end, px.
+    reject_sigma, trigger_sigma : float
+        Corners beyond ``reject_sigma`` σ (either axis) were rejected in each pass
+        that found a corner beyond ``trigger_sigma`` σ (mrcal's 4 and 5).
+    rejected : int
+        Corners rejected.
+    corners : int
+        Corners of the views used, before any rejection.
+    iterations : int
+        Passes that rejected corners (each followed by a re-solve).
+    converged : bool
+        The last solve found no new outlier (else the pass limit stopped it).
+    """
+
+    sigma_px: float
+    reject_sigma: float
+    trigger_sigma: float
+    rejected: int
+    corners: int
+    iterations: int
+    converged: bool
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON document (``outlier_rejection``)."""
+        return {
+            "sigma_px": self.sigma_px,
+            "reject_sigma": self.reject_sigma,
+            "trigger_sigma": self.trigger_sigma,
+            "rejected": self.rejected,
+            "corners": self.corners,
+            "iterations": self.iterations,
+            "converged": self.converged,
+        }
+
+
 class CalibrationError(CamvalError, RuntimeError):
     """A calibration that cannot be done: too few views, all views fronto-parallel."""
 
@@ -170,6 +213,16 @@ class CalibrationResult:
     xi : float or None
     notes : tuple of str
         What was dropped (views, corners) and why, one line each.
+    held_zero : tuple of str
+        Distortion terms held at zero instead of solved (``pinhole5`` only; their
+        σ is 0).
+    board_warp_mm, board_warp_std_mm : (float, float) or None
+        The board's warp (mrcal's ``calobject_warp``, the deflection at the middle
+        along x and along y, mm; see
+        :func:`camval.calibrate.torch_solver.board_warp_basis`) and its σ, when
+        solved (``board_deformation``); None for a flat board.
+    outlier_rejection : OutlierRejection or None
+        What the iterative outlier rejection did, when asked.
     """
 
     camera_model: str
@@ -184,6 +237,10 @@ class CalibrationResult:
     solver: str = "opencv"
     xi: float | None = None
     notes: tuple[str, ...] = ()
+    held_zero: tuple[str, ...] = ()
+    board_warp_mm: tuple[float, float] | None = None
+    board_warp_std_mm: tuple[float, float] | None = None
+    outlier_rejection: OutlierRejection | None = None
 
     @property
     def fx(self) -> float:
@@ -220,6 +277,8 @@ class CalibrationResult:
             "rms_px": self.rms_px,
             "xi": self.xi,
             "std": self.std,
+            "held_zero": list(self.held_zero),
+            **self._optional_dict(),
             "notes": list(self.notes),
             "views": [
                 {
@@ -236,3 +295,18 @@ class CalibrationResult:
                 for v in self.views
             ],
         }
+
+    def _optional_dict(self) -> dict[str, Any]:
+        """Return the keys present only when solved (``board_deformation``, ``outlier_rejection``)."""
+        out: dict[str, Any] = {}
+        if self.board_warp_mm is not None:
+            sx, sy = self.board_warp_std_mm or (float("nan"), float("nan"))
+            out["board_deformation"] = {
+                "x_mm": self.board_warp_mm[0],
+                "y_mm": self.board_warp_mm[1],
+                "x_std_mm": sx,
+                "y_std_mm": sy,
+            }
+        if self.outlier_rejection is not None:
+            out["outlier_rejection"] = self.outlier_rejection.as_dict()
+        return out

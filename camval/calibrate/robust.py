@@ -12,16 +12,27 @@ takes them at face value. :func:`calibrate_robust` solves, drops
 * then views whose reprojection RMS is over three times the median of the views,
 
 re-solves, and says which it dropped in the result's ``notes`` and views.
+
+With ``reject_outliers`` the corner step is mrcal's iterative rejection by the
+estimated noise instead (:func:`reject_outlier_corners`): σ per axis is the RMS of
+the inliers' residuals; while any inlier is beyond ``trigger_sigma`` (5) σ on
+either axis, every inlier beyond ``reject_sigma`` (4) σ is rejected and the set
+re-solved, up to ``max_passes`` times. With ``board_deformation`` (torch solver)
+the board's warp is solved with the rest
+(:func:`camval.calibrate.torch_solver.calibrate_torch`) and the residuals are
+those of the warped board.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
 
 from camval.calibrate.opencv import (
+    CalibrationError,
     CalibrationResult,
     CameraModel,
     InitialIntrinsics,
@@ -29,10 +40,17 @@ from camval.calibrate.opencv import (
     corners_used,
     project_points,
 )
+from camval.calibrate.results import OutlierRejection, ViewResult
+from camval.calibrate.torch_solver import warped_board_mm
 from camval.detect.checkerboard import Detection
 from camval.errors import CamvalError
 
-__all__ = ["calibrate_once", "calibrate_robust", "corner_residuals_px"]
+__all__ = [
+    "calibrate_once",
+    "calibrate_robust",
+    "corner_residuals_px",
+    "reject_outlier_corners",
+]
 
 CORNER_SIGMA = 8.0
 """Corners with residuals beyond this many σ (per axis) are outliers (Gaussian noise
@@ -41,6 +59,18 @@ fits worst, reach 5 σ: those are misfit, not outliers)."""
 
 MAX_CORNER_FRACTION = 0.02
 """At most this fraction of all corners may be dropped as outliers."""
+
+REJECT_SIGMA = 4.0
+"""Iterative rejection: in a pass that finds outliers, inliers beyond this many σ
+(either axis) are rejected (mrcal's ``k0``, ``markOutliers`` in mrcal.c)."""
+
+TRIGGER_SIGMA = 5.0
+"""Iterative rejection: a pass finds outliers when an inlier is beyond this many σ
+(either axis) (mrcal's ``k1``); Gaussian noise reaches it with probability 6e-7 an
+axis."""
+
+MAX_PASSES = 10
+"""Iterative rejection: at most this many rejecting passes (each one a re-solve)."""
 
 
 def calibrate_once(
@@ -52,12 +82,26 @@ def calibrate_once(
     solver: str = "opencv",
     device: str = "cpu",
     guess: InitialIntrinsics | None = None,
+    held_zero: tuple[str, ...] = (),
+    board_deformation: bool = False,
 ) -> CalibrationResult:
     """One solve with OpenCV or camval's torch solver; views carry their detection figures.
 
+    ``board_deformation`` solves the board's warp too (the torch solver only; see
+    :func:`~camval.calibrate.torch_solver.calibrate_torch`).
+
     ``guess`` starts the solver from given intrinsics (see
-    :class:`~camval.calibrate.opencv.InitialIntrinsics`).
+    :class:`~camval.calibrate.opencv.InitialIntrinsics`); ``held_zero`` holds
+    distortion terms at zero (OpenCV's solver only, see
+    :func:`~camval.calibrate.opencv.calibrate_opencv`).
     """
+    if held_zero and solver != "opencv":
+        raise CamvalError("holding distortion terms at zero needs the opencv solver")
+    if board_deformation and solver != "torch":
+        raise CalibrationError(
+            "board deformation is solved by camval's torch solver only (solver='torch'); "
+            "OpenCV's calibrateCamera holds the board flat"
+        )
     if solver == "torch":
         from camval.calibrate.torch_solver import calibrate_torch
 
@@ -68,10 +112,16 @@ def calibrate_once(
             camera_model=camera_model,
             device=device,
             guess=guess,
+            board_deformation=board_deformation,
         )
     elif solver == "opencv":
         result = calibrate_opencv(
-            detections, corners_mm, image_size, camera_model=camera_model, guess=guess
+            detections,
+            corners_mm,
+            image_size,
+            camera_model=camera_model,
+            guess=guess,
+            held_zero=held_zero,
         )
     else:
         raise CamvalError(f"unknown solver {solver!r}; use 'opencv' or 'torch'")
@@ -94,9 +144,10 @@ def corner_residuals_px(
 
     One entry per detection: an array of shape (N, 2) over the corners the
     calibration used (:func:`~camval.calibrate.opencv.corners_used`), or None for a
-    view it did not use.
+    view it did not use. A result with a board warp projects the warped board.
     """
     out: list[np.ndarray | None] = []
+    corners_mm = warped_board_mm(corners_mm, result.board_warp_mm)
     poses = iter(zip(result.rvecs, result.tvecs, strict=True))
     for d in corners_used(detections, result):
         if d is None:
@@ -121,6 +172,8 @@ def calibrate_robust(
     corner_sigma: float = CORNER_SIGMA,
     max_corner_fraction: float = MAX_CORNER_FRACTION,
     guess: InitialIntrinsics | None = None,
+    board_deformation: bool = False,
+    reject_outliers: bool = False,
 ) -> CalibrationResult:
     """Calibrate, drop outlier views and corners, re-solve; say what was dropped.
 
@@ -137,6 +190,11 @@ def calibrate_robust(
         Above this fraction of outlier corners nothing is dropped (a misfit).
     guess : InitialIntrinsics, optional
         Start every solve from these intrinsics.
+    board_deformation : bool
+        Solve the board's warp with the rest (``solver="torch"`` only).
+    reject_outliers : bool
+        Reject corners iteratively by the estimated noise instead of the one
+        ``corner_sigma`` cut (:func:`reject_outlier_corners`; ``outlier_rejection``).
 
     Returns
     -------
@@ -153,32 +211,170 @@ def calibrate_robust(
             solver=solver,
             device=device,
             guess=guess,
+            board_deformation=board_deformation,
         )
 
     dets = list(detections)
     result = solve(dets)
     notes: list[str] = list(result.notes)
     # corners far beyond the residual spread first: one bad corner makes its view look bad
-    dets, dropped_corners, said = _drop_outlier_corners(
-        result, dets, corners_mm, corner_sigma, max_corner_fraction
-    )
+    if reject_outliers:
+        result, dets, dropped_corners, rejection, said = reject_outlier_corners(
+            result, dets, corners_mm, solve
+        )
+    else:
+        rejection = None
+        dets, dropped_corners, said = _drop_outlier_corners(
+            result, dets, corners_mm, corner_sigma, max_corner_fraction
+        )
+        result = solve(dets) if dropped_corners else result
     notes += said
-    if dropped_corners:
-        result = solve(dets)
     # then views far above the others
     dets, dropped_views, said = _drop_outlier_views(result, dets)
     notes += said
     if dropped_views:
         result = solve(dets)
-    # the views dropped as outliers were found: say why they were not used
+    views = _views_marked(result.views, dropped_views, dropped_corners)
+    notes_once = tuple(dict.fromkeys(notes))
+    return replace(result, views=views, notes=notes_once, outlier_rejection=rejection)
+
+
+def _views_marked(
+    views: list[ViewResult], dropped_views: dict[int, str], dropped_corners: dict[int, list[int]]
+) -> list[ViewResult]:
+    """Say why each dropped view was not used (it was found) and which corners each lost."""
     views = [
         replace(v, found=True, reason=dropped_views[k], outlier=True) if k in dropped_views else v
-        for k, v in enumerate(result.views)
+        for k, v in enumerate(views)
     ]
-    views = [
+    return [
         replace(v, dropped_corners=tuple(dropped_corners.get(k, ()))) for k, v in enumerate(views)
     ]
-    return replace(result, views=views, notes=tuple(dict.fromkeys(notes)))
+
+
+def reject_outlier_corners(
+    result: CalibrationResult,
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    solve: Callable[[list[Detection]], CalibrationResult],
+    *,
+    reject_sigma: float = REJECT_SIGMA,
+    trigger_sigma: float = TRIGGER_SIGMA,
+    max_passes: int = MAX_PASSES,
+) -> tuple[CalibrationResult, list[Detection], dict[int, list[int]], OutlierRejection, list[str]]:
+    """Reject corners by the noise the residuals show, re-solving until nothing changes.
+
+    mrcal's scheme (``markOutliers`` in mrcal.c): σ per axis is the RMS of the
+    inliers' residual components (zero mean assumed, as after a least-squares
+    fit); a pass that finds an inlier beyond ``trigger_sigma`` σ on x or y rejects
+    every inlier beyond ``reject_sigma`` σ on x or y (the margin spares most
+    re-solves) and the set is solved again without them. Unlike mrcal, each pass
+    also re-admits the rejected corners that the latest solve puts within
+    ``reject_sigma`` σ: a pass taken while an outlier still bends the fit rejects
+    good corners with it (4 of 635 on a planted set), and the next solve, without
+    that outlier, gives them back. A pass that changes nothing ends it.
+
+    Parameters
+    ----------
+    result : CalibrationResult
+        The solve of ``detections``.
+    detections : list of Detection
+        What ``result`` solved (one per view).
+    corners_mm : ndarray of shape (N, 3)
+        Every board corner (board frame, mm).
+    solve : callable
+        Detections to a new solve (the same solver and options).
+    reject_sigma, trigger_sigma : float
+        The thresholds, in σ.
+    max_passes : int
+        At most this many passes that change the inliers (each one a re-solve).
+
+    Returns
+    -------
+    result : CalibrationResult
+        The last solve.
+    detections : list of Detection
+        Less the rejected corners (a new list).
+    dropped : dict of int to list of int
+        Index of each view that lost corners, to the board indices it lost.
+    rejection : OutlierRejection
+        σ at the end, the count rejected, the passes.
+    notes : list of str
+        One line a view that lost corners, and one summary line.
+    """
+    full = list(detections)
+    out = [np.zeros(len(d.ids), bool) for d in full]  # rejected, per corner of each view
+    total = sum(len(d.ids) for d in corners_used(full, result) if d is not None)
+    passes, converged = 0, False
+    while True:
+        # every corner's residual, the rejected ones' too, under the latest solve
+        res = corner_residuals_px(result, full, corners_mm)
+        sigma, new_out = _rejection_pass(res, out, reject_sigma, trigger_sigma)
+        if all(np.array_equal(a, b) for a, b in zip(out, new_out, strict=True)):
+            converged = True
+            break
+        if passes == max_passes:
+            break
+        passes += 1
+        out = new_out
+        result = solve(_kept(full, out))
+    dropped = {k: [int(i) for i in full[k].ids[o]] for k, o in enumerate(out) if o.any()}
+    n = sum(len(v) for v in dropped.values())
+    rejection = OutlierRejection(sigma, reject_sigma, trigger_sigma, n, total, passes, converged)
+    notes = [
+        f"{full[k].image}: corner(s) {', '.join(map(str, ids))} rejected as outliers"
+        for k, ids in sorted(dropped.items())
+    ]
+    notes.append(
+        f"outlier rejection: {n} of {total} corners beyond {reject_sigma:g} sigma, "
+        f"sigma {sigma:.3f} px per axis, {passes} pass(es)"
+        + ("" if converged else f", stopped at the limit of {max_passes}")
+    )
+    return result, _kept(full, out), dropped, rejection, notes
+
+
+def _rejection_pass(
+    res: list[np.ndarray | None],
+    out: list[np.ndarray],
+    reject_sigma: float,
+    trigger_sigma: float,
+) -> tuple[float, list[np.ndarray]]:
+    """One pass of :func:`reject_outlier_corners`: σ of the inliers and the new rejected sets.
+
+    Parameters
+    ----------
+    res : list of (ndarray of shape (N_k, 2) or None)
+        Every corner's residual in each view, px (None: a view the solve did not use).
+    out : list of ndarray of bool, shape (N_k,)
+        The corners rejected so far.
+
+    Returns
+    -------
+    sigma : float
+        RMS of the inliers' residual components, px.
+    out : list of ndarray of bool
+        Rejected after this pass: those still beyond ``reject_sigma`` σ, and, when an
+        inlier is beyond ``trigger_sigma`` σ, every inlier beyond ``reject_sigma`` σ.
+    """
+    inliers = [e[~o] for e, o in zip(res, out, strict=True) if e is not None]
+    sigma = float(np.sqrt(np.mean(np.concatenate(inliers) ** 2)))
+    trigger = any(np.any(np.abs(e) > trigger_sigma * sigma) for e in inliers)
+    new_out = []
+    for e, o in zip(res, out, strict=True):
+        if e is None:
+            new_out.append(o)
+            continue
+        beyond = np.any(np.abs(e) > reject_sigma * sigma, axis=1)
+        new_out.append(beyond if trigger else o & beyond)
+    return sigma, new_out
+
+
+def _kept(detections: list[Detection], out: list[np.ndarray]) -> list[Detection]:
+    """Return the detections less their rejected corners (``out``, per view)."""
+    return [
+        replace(d, corners_px=d.corners_px[~o], ids=d.ids[~o]) if o.any() else d
+        for d, o in zip(detections, out, strict=True)
+    ]
 
 
 def _drop_outlier_corners(

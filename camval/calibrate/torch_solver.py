@@ -9,6 +9,9 @@ axis-angle rotation; this module adds what kornia lacks: the initialisation from
 homographies (Zhang 2000), the damped Gauss-Newton solve with the Jacobian from
 autograd, and the parameter covariance ``σ² (JᵀJ)⁻¹``. It runs on CPU or CUDA
 (``device``) in float64, and reproduces OpenCV's answer on the same detections.
+
+With ``board_deformation`` the board is not held flat: mrcal's two-parameter
+``calobject_warp`` model (:func:`board_warp_basis`) is solved with the rest.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ if TYPE_CHECKING:
 
     Residual = Callable[[torch.Tensor], torch.Tensor]
 
-__all__ = ["calibrate_torch", "zhang_initialisation"]
+__all__ = ["board_warp_basis", "calibrate_torch", "warped_board_mm", "zhang_initialisation"]
 
 
 def zhang_initialisation(
@@ -121,12 +124,17 @@ def calibrate_torch(
     device: str = "cpu",
     iterations: int = 100,
     guess: InitialIntrinsics | None = None,
+    board_deformation: bool = False,
 ) -> CalibrationResult:
     """Calibrate with camval's Levenberg-Marquardt solver on torch (see the module doc).
 
     Parameters are those of :func:`camval.calibrate.opencv.calibrate_opencv`, plus
     ``device`` (``"cpu"``, ``"cuda"``) and the iteration limit. With ``guess`` the
     intrinsics start from it (the poses from Zhang's initialisation either way).
+    With ``board_deformation`` the board's two warp terms (mm, mrcal's
+    ``calobject_warp``, see :func:`board_warp_basis`) are solved jointly with the
+    intrinsics and poses, from a flat start, and their σ comes from the same
+    covariance; the result's ``board_warp_mm`` and ``board_warp_std_mm`` hold them.
     """
     import torch
 
@@ -146,39 +154,99 @@ def calibrate_torch(
     d0 = np.zeros(nd) if guess is None else guess.dist_for(camera_model)
     if guess is not None:
         K0 = np.asarray(guess.K, float)
-    theta = torch.as_tensor(_pack_parameters(K0, d0, rv0, tv0), dtype=torch.float64, device=device)
+    packed = _pack_parameters(K0, d0, rv0, tv0)
+    warp_basis = None
+    if board_deformation:
+        basis = board_warp_basis(corners_mm)
+        warp_basis = np.concatenate([basis[d.ids] for d in used])
+        packed = np.concatenate([packed, np.zeros(2)])
+    theta = torch.as_tensor(packed, dtype=torch.float64, device=device)
     residual = _reprojection_residual(
-        obj, img, nd, fisheye=camera_model == "fisheye", device=device
+        obj, img, nd, fisheye=camera_model == "fisheye", device=device, warp_basis=warp_basis
     )
     theta, r, cost = _levenberg_marquardt(residual, theta, iterations)
     cov = _parameter_covariance(residual, theta, r, cost)
     p = theta.detach().cpu().numpy()
-    K = np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]])
+    std_all = np.sqrt(np.clip(np.diag(cov.detach().cpu().numpy()), 0, None))
     res = r.detach().cpu().numpy().reshape(-1, 2)
     per_view = np.split(res, np.cumsum([len(o) for o in obj])[:-1])
     view_rms = [float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) for e in per_view]
-    rvecs = list(p[4 + nd : 4 + nd + 3 * nv].reshape(nv, 3))
-    tvecs = list(p[4 + nd + 3 * nv :].reshape(nv, 3))
-    rms = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
+    warp = {}
+    if board_deformation:
+        warp = {
+            "board_warp_mm": (float(p[-2]), float(p[-1])),
+            "board_warp_std_mm": (float(std_all[-2]), float(std_all[-1])),
+        }
     return CalibrationResult(
         camera_model,
         tuple(image_size),
-        K,
+        np.array([[p[0], 0.0, p[2]], [0.0, p[1], p[3]], [0.0, 0.0, 1.0]]),
         p[4 : 4 + nd].copy(),
-        rms,
-        _intrinsic_std(cov, camera_model, nd),
+        float(np.sqrt(np.mean(np.sum(res**2, axis=1)))),
+        _intrinsic_std(std_all, camera_model, nd),
         _view_results(detections, used, rejected, view_rms),
-        rvecs,
-        tvecs,
+        list(p[4 + nd : 4 + nd + 3 * nv].reshape(nv, 3)),
+        list(p[4 + nd + 3 * nv : 4 + nd + 6 * nv].reshape(nv, 3)),
         solver="torch",
         notes=tuple(f"{d.image}: {rejected[id(d)]}" for d in detections if id(d) in rejected),
+        **warp,
     )
+
+
+def board_warp_basis(corners_mm: np.ndarray) -> np.ndarray:
+    """Return the two shapes of mrcal's board warp at each board corner.
+
+    mrcal's ``calobject_warp`` (``mrcal.ref_calibration_object``) bows the board
+    along x and along y with a parabola each, zero at the corner grid's edges and
+    ``k`` at its middle: the corner at board position (x, y) moves along the
+    board's z by ``k_x (1 - u²) + k_y (1 - v²)``, with ``u = 2 (x - x_min) /
+    (x_max - x_min) - 1`` and ``v`` likewise, over the extent of all the board's
+    corners (mrcal: ``4 xr (1 - xr)``, ``xr = i / (W - 1)``; the same thing).
+
+    Parameters
+    ----------
+    corners_mm : ndarray of shape (N, 3)
+        Every corner of the board (board frame, mm, z = 0).
+
+    Returns
+    -------
+    ndarray of shape (N, 2)
+        ``1 - u²`` and ``1 - v²`` of each corner (dimensionless).
+    """
+    xy = np.asarray(corners_mm, dtype=np.float64)[:, :2]
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    uv = 2.0 * (xy - lo) / span - 1.0
+    return 1.0 - uv**2
+
+
+def warped_board_mm(corners_mm: np.ndarray, warp_mm: tuple[float, float] | None) -> np.ndarray:
+    """Board corners moved by mrcal's warp (:func:`board_warp_basis`).
+
+    Parameters
+    ----------
+    corners_mm : ndarray of shape (N, 3)
+        Every corner of the flat board (board frame, mm).
+    warp_mm : (k_x, k_y) or None
+        The deflection at the middle along x and along y, mm; None is flat.
+
+    Returns
+    -------
+    ndarray of shape (N, 3)
+        The corners, mm; a copy.
+    """
+    out = np.array(corners_mm, dtype=np.float64)
+    if warp_mm is not None:
+        out[:, 2] += board_warp_basis(corners_mm) @ np.asarray(warp_mm, dtype=np.float64)
+    return out
 
 
 def _pack_parameters(
     K: np.ndarray, dist: np.ndarray, rvecs: list[np.ndarray], tvecs: list[np.ndarray]
 ) -> np.ndarray:
     """Pack the solver's parameter vector ``(fx, fy, cx, cy, dist..., rvecs..., tvecs...)``.
+
+    A solve with board deformation appends the two warp terms ``(k_x, k_y)``, mm.
 
     Parameters
     ----------
@@ -202,7 +270,13 @@ def _pack_parameters(
 
 
 def _reprojection_residual(
-    obj: list[np.ndarray], img: list[np.ndarray], nd: int, *, fisheye: bool, device: str
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    nd: int,
+    *,
+    fisheye: bool,
+    device: str,
+    warp_basis: np.ndarray | None = None,
 ) -> Residual:
     """Build the joint solve's residual function: parameters to (projected - detected).
 
@@ -216,12 +290,15 @@ def _reprojection_residual(
         Kannala-Brandt projection; else OpenCV's Brown-Conrady family.
     device : str
         Torch device.
+    warp_basis : ndarray of shape (N_all, 2), optional
+        :func:`board_warp_basis` of every corner of every view, in order: the
+        parameters then end with the board's two warp terms (mm).
 
     Returns
     -------
     callable
-        Tensor of shape (4 + nd + 6 V,) (:func:`_pack_parameters`' order) to the
-        residual tensor of shape (2 N,), x and y of each corner of every view.
+        Tensor of shape (4 + nd + 6 V [+ 2],) (:func:`_pack_parameters`' order) to
+        the residual tensor of shape (2 N,), x and y of each corner of every view.
     """
     import torch
     from kornia.geometry.calibration import distort_points
@@ -234,14 +311,17 @@ def _reprojection_residual(
     X = torch.as_tensor(np.concatenate(obj), dtype=dt, device=device)
     U = torch.as_tensor(np.concatenate(img), dtype=dt, device=device)
     view_of = torch.as_tensor(np.repeat(np.arange(nv), counts), device=device)
+    B = None if warp_basis is None else torch.as_tensor(warp_basis, dtype=dt, device=device)
 
     def residual(p: torch.Tensor) -> torch.Tensor:
         fx, fy, cx, cy = p[0], p[1], p[2], p[3]
         dist = p[4 : 4 + nd]
         rvec = p[4 + nd : 4 + nd + 3 * nv].reshape(nv, 3)
-        tvec = p[4 + nd + 3 * nv :].reshape(nv, 3)
+        tvec = p[4 + nd + 3 * nv : 4 + nd + 6 * nv].reshape(nv, 3)
         R = axis_angle_to_rotation_matrix(rvec)[view_of]
-        Xc = torch.einsum("nij,nj->ni", R, X) + tvec[view_of]
+        # Bow the board along its z by the warp terms, the last two parameters
+        Xb = X if B is None else torch.cat([X[:, :2], X[:, 2:] + B @ p[-2:, None]], dim=1)
+        Xc = torch.einsum("nij,nj->ni", R, Xb) + tvec[view_of]
         xy = Xc[:, :2] / Xc[:, 2:3]
         if fisheye:
             params = torch.cat([torch.stack([fx, fy, cx, cy]), dist])
@@ -312,6 +392,9 @@ def _parameter_covariance(
 ) -> torch.Tensor:
     """``σ² (JᵀJ)⁻¹`` of every parameter at the solution, ``σ² = cost / (m - n)``.
 
+    Every parameter of the solve: intrinsics, poses and, when solved, the board's
+    warp terms (their σ, mm, are the last two diagonal elements' roots).
+
     Parameters
     ----------
     residual : callable
@@ -344,9 +427,8 @@ def _parameter_covariance(
     return cov
 
 
-def _intrinsic_std(cov: torch.Tensor, camera_model: str, nd: int) -> dict[str, float]:
-    """Name the standard deviation of each intrinsic (the first ``4 + nd`` parameters)."""
-    std_all = np.sqrt(np.clip(np.diag(cov.detach().cpu().numpy()), 0, None))
+def _intrinsic_std(std_all: np.ndarray, camera_model: str, nd: int) -> dict[str, float]:
+    """Name the standard deviation of each intrinsic (the first ``4 + nd`` of ``std_all``)."""
     names = ["fx", "fy", "cx", "cy"] + (
         ["k1", "k2", "k3", "k4"] if camera_model == "fisheye" else _INTRINSIC_NAMES[4 : 4 + nd]
     )

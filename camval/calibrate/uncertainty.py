@@ -222,12 +222,18 @@ def reduced_views(
     tvecs: list[np.ndarray],
     xi: float | None = None,
     aspect: np.ndarray | None = None,
+    held: np.ndarray | None = None,
 ) -> list[ReducedView]:
-    """Every view's :class:`ReducedView`, in the free intrinsics (``aspect`` maps them)."""
+    """Every view's :class:`ReducedView`, in the free intrinsics (``aspect`` maps them).
+
+    ``held`` (P,) bool marks intrinsics the solve held: their columns are zero, so
+    they get no variance.
+    """
     out = []
     for k in range(len(corners_mm)):
         jv = view_jacobian(camera_model, corners_mm[k], K, dist, rvecs[k], tvecs[k], xi)
-        intr = jv.intrinsics if aspect is None else jv.intrinsics @ aspect
+        intr = jv.intrinsics if held is None else np.where(held, 0.0, jv.intrinsics)
+        intr = intr if aspect is None else intr @ aspect
         out.append(_reduce_view(intr, jv.pose, (jv.px - corners_px[k]).ravel()))
     return out
 
@@ -285,11 +291,14 @@ def parameter_covariance(
     xi: float | None = None,
     *,
     fix_aspect: bool = False,
+    held_zero: tuple[str, ...] = (),
 ) -> ParameterCovariance:
     """``σ² (JᵀJ)⁻¹`` of a calibration's intrinsics and poses, σ² from its residuals.
 
     Parameters are those of :func:`reprojection_jacobian`; ``fix_aspect`` says
-    the solve held ``fx / fy`` (one focal parameter, whose variance both carry).
+    the solve held ``fx / fy`` (one focal parameter, whose variance both carry),
+    ``held_zero`` the distortion terms it held at zero (no variance, not counted
+    as free).
     The poses are eliminated view by view (the Schur complement of the normal
     matrix, :class:`ReducedView`), and the intrinsics' block is inverted by
     :func:`scaled_inverse`; the pose blocks follow from it.
@@ -301,9 +310,12 @@ def parameter_covariance(
     """
     names = intrinsic_names_for(camera_model, len(np.ravel(dist)))
     T = _aspect_map(len(names), float(K[0, 0]), float(K[1, 1])) if fix_aspect else None
-    views = reduced_views(camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, T)
+    held = np.isin(names, held_zero)
+    views = reduced_views(
+        camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, T, held
+    )
     m = sum(len(v.residuals) for v in views)
-    n = views[0].triangle.shape[1] + 6 * len(views)
+    n = views[0].triangle.shape[1] - int(held.sum()) + 6 * len(views)
     if m <= n:
         raise CalibrationError(f"{m} residuals cannot determine {n} parameters")
     sigma2 = sum(float(v.residuals @ v.residuals) for v in views) / (m - n)

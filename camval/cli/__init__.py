@@ -19,7 +19,7 @@ __all__ = ["build_parser", "main"]
 
 def build_parser() -> argparse.ArgumentParser:
     """Return the argument parser with every subcommand registered."""
-    from camval.cli import calibrate, glass, lens, render, validate
+    from camval.cli import calibrate, glass, lens, plan, render, validate
     from camval.cli import lensfun as lensfun_cli
 
     parser = argparse.ArgumentParser(
@@ -33,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.register(sub)
     calibrate.register(sub)
     validate.register(sub)
+    plan.register(sub)
     glass.register(sub)
     lensfun_cli.register(sub)
     return parser

@@ -27,3 +27,16 @@ MARKS = {"pass": "ok  ", "fail": "FAIL", "inconclusive": "??  "}
 
 WORDS = {"pass": "PASSED", "fail": "FAILED", "inconclusive": "INCONCLUSIVE"}
 """A lens's or an entry's verdict in the text summary."""
+
+
+def format_columns(header: list[str], rows: list[list[str]]) -> str:
+    """Aligned columns under a header (the first left-aligned, the rest right-aligned)."""
+    table = [header, *rows]
+    widths = [max(len(r[k]) for r in table) for k in range(len(header))]
+    return "\n".join(
+        "  ".join(
+            f"{cell:<{w}}" if k == 0 else f"{cell:>{w}}"
+            for k, (cell, w) in enumerate(zip(row, widths, strict=True))
+        ).rstrip()
+        for row in table
+    )

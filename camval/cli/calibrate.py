@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from camval.cli._output import dumps_json
 
@@ -35,6 +36,18 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "(calibration.cameramodel), kalibr (camchain.yaml); opencv is calibration.yaml",
     )
     p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")
+    p.add_argument(
+        "--board-deformation",
+        action="store_true",
+        help="solve the board's bow too (mrcal's two-term calobject_warp, mm); needs --solver torch",
+    )
+    p.add_argument(
+        "--reject-outliers",
+        action="store_true",
+        help="reject corners iteratively by the estimated noise: while one is beyond 5 sigma "
+        "(x or y), reject all beyond 4 sigma and re-solve (mrcal's thresholds); rejected "
+        "corners the next solve puts within 4 sigma are taken back",
+    )
     p.add_argument("--detector", choices=["sb", "subpix"], default="sb", help="checkerboard finder")
     p.add_argument("--device", default="cpu", help="torch device for --solver torch")
     p.add_argument(
@@ -78,6 +91,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from camval.models.camera_export import export_camera, read_camera
     from camval.targets.definitions import load_target
 
+    options = _solve_options(args)
     formats = _export_formats(args.export)
     guess_file = None if args.guess is None else read_camera(args.guess)
     model = args.camera_model or (
@@ -99,13 +113,14 @@ def _calibrate(args: argparse.Namespace) -> int:
             )
         guess = InitialIntrinsics(cam.K, cam.dist, cam.xi)
     how = {"camera_model": model, "solver": args.solver, "device": args.device}
-    result = calibrate_robust(detections, target.corners_mm, size, guess=guess, **how)
+    result = calibrate_robust(detections, target.corners_mm, size, guess=guess, **how, **options)
     extra = {}
     if args.cross_validate:
         from camval.calibrate.crossval import cross_validate
 
         cv = cross_validate(detections, target.corners_mm, size, seed=args.seed, **how)
         extra["cross_validation"] = cv.as_dict()
+    uncertainty = _projection_uncertainty(result, detections, target.corners_mm, extra)
     pitch = None if args.pixel_um is None else args.pixel_um / 1000.0
     if guess_file is not None:
         extra["guess"] = guess_file.as_dict()
@@ -130,6 +145,10 @@ def _calibrate(args: argparse.Namespace) -> int:
                 print(f"  {v.image}: {v.reason}")
         for note in result.notes:
             print(f"  {note}")
+        if result.board_warp_mm is not None:
+            print(_warp_line(result))
+        if uncertainty is not None:
+            print(uncertainty.summary())
         if args.cross_validate:
             cvd = extra["cross_validation"]
             print(
@@ -137,8 +156,68 @@ def _calibrate(args: argparse.Namespace) -> int:
                 f"{args.seed}): the halves' models differ by {cvd['rms_px']:.3f} px RMS, "
                 f"{cvd['max_px']:.3f} px max; their covariances predict {cvd['predicted_rms_px']:.3f} px RMS"
             )
+            print(_cross_validation_line(cvd))
         print(f"Wrote {', '.join(str(q) for q in [yaml_path, json_path, *exported])}")
     return 0
+
+
+def _projection_uncertainty(
+    result: Any, detections: list[Any], corners_mm: Any, extra: dict[str, Any]
+) -> Any:
+    """Return the calibration's projection uncertainty at infinity and add it to ``extra``.
+
+    mrcal's mean-frames σ over a 17 x 13 grid
+    (:func:`camval.calibrate.projection_uncertainty.projection_uncertainty`), as
+    ``extra["uncertainty"]``; None (and no key) where it has none.
+    """
+    from camval.calibrate.projection_uncertainty import projection_uncertainty
+    from camval.calibrate.results import CalibrationError
+
+    try:
+        pu = projection_uncertainty(result, detections, corners_mm)
+    except CalibrationError:
+        return None
+    extra["uncertainty"] = pu.as_dict()
+    return pu
+
+
+def _cross_validation_line(cvd: dict[str, Any]) -> str:
+    """Return the verdict line of ``--cross-validate`` (inside the boards' coverage).
+
+    A failing cross-validation is reported, not an exit code: ``camval calibrate``
+    measures and writes a calibration (exit 0, or 2 for bad input) and has no
+    verdicts; ``camval validate`` and ``compare-real`` are the commands that judge.
+    """
+
+    def px(key: str) -> str:
+        return "n/a" if cvd[key] is None else f"{cvd[key]:.3g} px"
+
+    ratio = "n/a" if cvd["ratio"] is None else f"{cvd['ratio']:.2f}"
+    return (
+        f"cross-validation: measured {px('covered_rms_px')} RMS, predicted "
+        f"{px('covered_predicted_rms_px')} (ratio {ratio}): {cvd['verdict'].upper()} — "
+        f"{cvd['detail']}"
+    )
+
+
+def _solve_options(args: argparse.Namespace) -> dict[str, Any]:
+    """Return ``--board-deformation`` and ``--reject-outliers`` as solve options, or refuse."""
+    from camval.errors import CamvalError
+
+    if args.board_deformation and args.solver != "torch":
+        raise CamvalError(
+            "--board-deformation needs --solver torch (OpenCV's solver holds the board flat): "
+            "add --solver torch"
+        )
+    return {"board_deformation": args.board_deformation, "reject_outliers": args.reject_outliers}
+
+
+def _warp_line(result: Any) -> str:
+    """Return the printed line of a solved board warp (mm, with σ)."""
+    (wx, wy), (sx, sy) = result.board_warp_mm, result.board_warp_std_mm
+    return (
+        f"board warp: x {wx:.3f} +- {sx:.3f} mm, y {wy:.3f} +- {sy:.3f} mm (mrcal's calobject_warp)"
+    )
 
 
 # file names of --export in the output folder

@@ -62,7 +62,13 @@ def _add_validate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
         default="auto",
         help="checkerboard target, or auto: the 20 mm board, or the 60 mm one where boards must stand far off (default)",
     )
-    p.add_argument("--poses", type=int, default=15)
+    p.add_argument(
+        "--poses",
+        type=int,
+        default=None,
+        help="board views to render (default: as many as the view design needs to resolve "
+        "every comparison it can, 8 to 40)",
+    )
     add_model_arguments(p)
     _add_calibration_choices(p)
     p.add_argument("--spp", type=int, default=16)

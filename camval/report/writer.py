@@ -238,6 +238,75 @@ def _plots(lens: dict[str, Any]) -> list[tuple[str, str]]:
     return out
 
 
+UNCERTAINTY_TITLE = "Projection uncertainty (1σ, px)"
+
+
+def _uncertainty_text(doc: dict[str, Any]) -> str:
+    """Return the map's numbers in words: the centre's σ, the corners', what they mean."""
+
+    def num(v: Any) -> str:
+        return "n/a" if v is None else f"{v:.3g} px"
+
+    c = doc["corners_px"]
+    masked = " (n/a: the model does not invert there)" if None in c.values() else ""
+    where = (
+        "points at infinity"
+        if doc.get("distance_mm") is None
+        else f"points {doc['distance_mm']:g} mm away"
+    )
+    noise = doc.get("noise_px")
+    noise_text = "" if noise is None else f", corner noise {noise:.3g} px from the residuals"
+    return (
+        f"1σ at the image centre {num(doc['centre_px'])}; at the corners top-left "
+        f"{num(c['top_left'])}, top-right {num(c['top_right'])}, bottom-right "
+        f"{num(c['bottom_right'])}, bottom-left {num(c['bottom_left'])}{masked}. How far "
+        f"noise in the detected board corners moves the projection of fixed {where} (mrcal's "
+        f"{doc['method']} method, worst direction{noise_text}); it grows where no board was."
+    )
+
+
+def _uncertainty_html(doc: dict[str, Any] | None) -> list[str]:
+    """Return the projection-uncertainty map (a colour map over the image grid) and its numbers."""
+    if not doc:
+        return []
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    e = html.escape
+    u = np.array(doc["grid"]["u_px"], float)
+    v = np.array(doc["grid"]["v_px"], float)
+    sigma = np.array([[np.nan if x is None else x for x in row] for row in doc["sigma_px"]], float)
+    from matplotlib.colors import LogNorm
+
+    fig, ax = plt.subplots(figsize=(9, 6.5))
+    ax.set_facecolor("0.85")  # masked pixels: the model does not invert there
+    shown = np.ma.masked_invalid(sigma)
+    lo, hi = (float(shown.min()), float(shown.max())) if shown.count() else (1.0, 1.0)
+    # a log scale: the centre's tenths of a pixel and the corners' pixels both show
+    norm = LogNorm(lo, hi) if 0 < lo < hi else None
+    mesh = ax.pcolormesh(u, v, shown, shading="gouraud", cmap="viridis", norm=norm)
+    levels = [m * 10.0**k for k in range(-3, 4) for m in (1, 2, 5) if lo < m * 10.0**k < hi]
+    if shown.count() >= 4 and levels:
+        cs = ax.contour(u, v, shown, levels=levels, colors="w", linewidths=0.6)
+        ax.clabel(cs, fontsize=8, fmt="%g")
+    ax.set_xlim(u[0], u[-1])
+    ax.set_ylim(v[-1], v[0])
+    ax.set_aspect("equal")
+    ax.set_xlabel("u (px)")
+    ax.set_ylabel("v (px)")
+    fig.colorbar(mesh, ax=ax, label="1σ, worst direction (px)")
+    ax.set_title(UNCERTAINTY_TITLE)
+    png = _png(fig)
+    return [
+        f"<h3>{e(UNCERTAINTY_TITLE)}</h3><img class='plot' alt='{e(UNCERTAINTY_TITLE)}' "
+        f"src='data:image/png;base64,{png}'>",
+        f"<p>{e(_uncertainty_text(doc))}</p>",
+    ]
+
+
 def _lensfun_plots(doc: dict[str, Any]) -> list[tuple[str, str]]:
     """Distortion curves and falloff against RI of a lensfun comparison."""
     import matplotlib.pyplot as plt
@@ -454,6 +523,7 @@ def render_html(report: dict[str, Any]) -> str:
                 f"<h3>{e(title)}</h3><img class='plot' alt='{e(title)}' "
                 f"src='data:image/png;base64,{png}'>"
             )
+        parts += _uncertainty_html(lens.get("data", {}).get("uncertainty"))
     parts.append("</body></html>")
     return "\n".join(parts)
 

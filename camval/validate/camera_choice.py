@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 from camval.errors import CamvalError
-from camval.models.camera_fit import CameraModelTable, fit_camera_models
+from camval.models.camera_fit import MODEL_FAMILIES, CameraModelTable, fit_camera_models
 from camval.sensor.spec import SensorModel
 from camval.trace.system import OpticalSystem
 
-__all__ = ["AUTO_CAMERA_TOLERANCE_PX", "CALIBRATED_FAMILIES", "choose_camera_model"]
+__all__ = [
+    "AUTO_CAMERA_TOLERANCE_PX",
+    "CALIBRATED_FAMILIES",
+    "choose_camera_model",
+    "held_zero_terms",
+]
 
 # The camera-model families validate calibrates, each with the fitted families
 # (camval.models.camera_fit.MODEL_FAMILIES) it contains: a calibration frees all of
@@ -92,3 +97,22 @@ def choose_camera_model(
         f"{best.max_residual_px:.3g} px)"
     )
     return family, why, table
+
+
+def held_zero_terms(family: str, table: CameraModelTable | None, solver: str) -> tuple[str, ...]:
+    """Return the ``pinhole5`` terms a calibration holds at zero: those the lens does not need.
+
+    Where the cheapest fit that holds the lens's real mapping (the table's
+    recommendation) is a smaller pinhole family (``pinhole_k1k2`` of a
+    rotationally symmetric design), its missing terms are held at zero, so that
+    the views are not spent on terms the lens does not have (the tangential terms
+    trade off with the principal point). None with a family asked for (no
+    table), another family, or the torch solver (which holds none).
+    """
+    if table is None or family != "pinhole5" or solver != "opencv":
+        return ()
+    name = table.recommended
+    if name not in CALIBRATED_FAMILIES["pinhole5"]:
+        return ()
+    free = MODEL_FAMILIES[name][1]
+    return tuple(n for n in ("k1", "k2", "p1", "p2", "k3") if n not in free)

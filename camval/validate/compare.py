@@ -16,10 +16,12 @@ from camval.trace.mapping import LensTruth
 
 __all__ = [
     "CameraIntrinsics",
+    "comparison_jacobians",
     "comparison_spread",
     "distortion_mapping_difference",
     "project_rays",
     "projection_difference",
+    "spreads_of",
 ]
 
 
@@ -97,6 +99,62 @@ def _grid_rays(
     return uv[ok], rays[ok]
 
 
+def comparison_jacobians(
+    cam: CameraIntrinsics,
+    truth: LensTruth,
+    max_radius_px: float,
+    rvec: np.ndarray,
+    grid: tuple[int, int] = (33, 25),
+) -> tuple[np.ndarray, np.ndarray]:
+    """First-order change of the two comparisons' samples with the intrinsics.
+
+    Parameters are those of :func:`comparison_spread`.
+
+    Returns
+    -------
+    mapping : ndarray of shape (F, 4 + D)
+        Derivative of each radial mapping sample in ``(fx, fy, cx, cy, dist...)``.
+    projection : ndarray of shape (2 G, 4 + D)
+        Derivative of each grid point's projection difference (x, y rows), less
+        what the comparison's refit rotation absorbs.
+    """
+    from camval.calibrate.covariance import (
+        intrinsic_vector_of,
+        numerical_jacobian,
+        spread_after_refit,
+        with_intrinsics,
+    )
+
+    theta = intrinsic_vector_of(cam.K, cam.dist)
+
+    def model(t: np.ndarray) -> CameraIntrinsics:
+        K, dist = with_intrinsics(t)
+        return CameraIntrinsics(cam.camera_model, K, dist, cam.image_size, cam.xi)
+
+    def mapping(t: np.ndarray) -> np.ndarray:
+        return distortion_mapping_difference(model(t), truth, max_radius_px)[2]
+
+    J_map = numerical_jacobian(mapping, theta)
+    _, rays = _grid_rays(cam, truth, grid)
+    J_proj = numerical_jacobian(lambda t: project_rays(model(t), rays, rvec), theta)
+    J_rot = numerical_jacobian(lambda r: project_rays(cam, rays, r), np.asarray(rvec, float))
+    return J_map, spread_after_refit(J_proj, J_rot)
+
+
+def spreads_of(
+    jacobians: tuple[np.ndarray, np.ndarray], covariance: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """σ of each mapping sample (F,) and each grid point (G,), px, for an intrinsic covariance.
+
+    ``jacobians`` from :func:`comparison_jacobians`; a grid point's σ is
+    ``sqrt(var_x + var_y)``.
+    """
+    J_map, A_proj = jacobians
+    var_map = np.einsum("ij,jk,ik->i", J_map, covariance, J_map)
+    var_proj = np.einsum("ij,jk,ik->i", A_proj, covariance, A_proj).reshape(-1, 2).sum(axis=1)
+    return np.sqrt(np.clip(var_map, 0.0, None)), np.sqrt(np.clip(var_proj, 0.0, None))
+
+
 def comparison_spread(
     cam: CameraIntrinsics,
     truth: LensTruth,
@@ -134,28 +192,4 @@ def comparison_spread(
     projection_sigma_px : ndarray of shape (G,)
         ``sqrt(var_x + var_y)`` of each grid point's projection difference, px.
     """
-    from camval.calibrate.covariance import (
-        covariance_root,
-        intrinsic_vector_of,
-        numerical_jacobian,
-        spread_after_refit,
-        with_intrinsics,
-    )
-
-    theta = intrinsic_vector_of(cam.K, cam.dist)
-    root = covariance_root(covariance)
-
-    def model(t: np.ndarray) -> CameraIntrinsics:
-        K, dist = with_intrinsics(t)
-        return CameraIntrinsics(cam.camera_model, K, dist, cam.image_size, cam.xi)
-
-    def mapping(t: np.ndarray) -> np.ndarray:
-        return distortion_mapping_difference(model(t), truth, max_radius_px)[2]
-
-    G_map = numerical_jacobian(mapping, theta) @ root
-    _, rays = _grid_rays(cam, truth, grid)
-    G_proj = numerical_jacobian(lambda t: project_rays(model(t), rays, rvec), theta) @ root
-    J_rot = numerical_jacobian(lambda r: project_rays(cam, rays, r), np.asarray(rvec, float))
-    Q = spread_after_refit(G_proj, J_rot)
-    var = np.sum(Q**2, axis=1).reshape(-1, 2).sum(axis=1)
-    return np.sqrt(np.sum(G_map**2, axis=1)), np.sqrt(var)
+    return spreads_of(comparison_jacobians(cam, truth, max_radius_px, rvec, grid), covariance)

@@ -16,12 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from camval.calibrate.projection_uncertainty import uncertainty_data
 from camval.calibrate.robust import calibrate_once
 from camval.calibrate.vignetting import fit_vignetting
 from camval.detect.checkerboard import detect_checkerboard
 from camval.detect.images import map_in_threads
 from camval.errors import CamvalError
 from camval.fileio import json_safe
+from camval.models.camera_fit import fit_camera_models
 from camval.optics.library import load_lens
 from camval.optics.prescription import Prescription
 from camval.progress import progress_bar
@@ -42,6 +44,7 @@ from camval.validate.camera_choice import (
     AUTO_CAMERA_TOLERANCE_PX,
     CALIBRATED_FAMILIES,
     choose_camera_model,
+    held_zero_terms,
 )
 from camval.validate.compare import CameraIntrinsics
 from camval.validate.comparisons import (
@@ -58,6 +61,7 @@ from camval.validate.tolerances import (
     DEFAULT_TOLERANCES,
     load_tolerances,
 )
+from camval.validate.view_design import CORNER_NOISE_PX, DRAWN_VIEWS, ViewPlan, design_views
 
 __all__ = [
     "AUTO_CAMERA_TOLERANCE_PX",
@@ -80,6 +84,8 @@ _model_comparisons = model_comparisons
 # against under 0.05 px at 70 px).
 AUTO_TARGETS = ("checkerboard_9x6_20mm", "checkerboard_9x6_60mm")
 MIN_SQUARE_PX = 40.0
+# candidate poses the view design chooses from
+CANDIDATE_VIEWS = 120
 # defocus blur radius the boards' depth spread may cause, px
 MAX_BLUR_RADIUS_PX = 1.5
 
@@ -103,7 +109,7 @@ def validate(
     lens: str | Path | Prescription,
     *,
     target: str = "auto",
-    poses: int = 15,
+    poses: int | None = None,
     model: str = "geometric",
     tolerance_px: float | None = None,
     tolerance_ri: float = 0.02,
@@ -122,7 +128,10 @@ def validate(
 
     ``model`` is a rung of :data:`camval.models.LADDER` or ``"auto"`` with
     ``tolerance_px`` (and ``tolerance_ri``): the cheapest rung predicted to image the
-    boards within those tolerances of the full trace.
+    boards within those tolerances of the full trace. ``poses`` views are chosen
+    from :data:`CANDIDATE_VIEWS` candidates by the uncertainty they predict
+    (:func:`camval.validate.view_design.design_views`); by default as many as
+    resolve every comparison that can be resolved.
 
     Returns
     -------
@@ -134,9 +143,19 @@ def validate(
     tol = load_tolerances(tolerances, p.name)
     lens_at_f = optical_system(p, f_number=f_number, focus_mm=focus_mm)
     scene = _choose_board(
-        lens_at_f, target, sensor, poses, focus_mm is None, seed, 0.8 * tol["non_centrality_px"]
+        lens_at_f,
+        target,
+        sensor,
+        CANDIDATE_VIEWS,
+        focus_mm is None,
+        seed,
+        0.8 * tol["non_centrality_px"],
     )
     system = scene.system
+    chosen, why, fit_table, held = _calibrated_family(
+        system, sensor, camera_model, solver, scene.nc.reference_distance_mm
+    )
+    scene, plan = _designed_views(scene, sensor, tol, chosen, fit_table, held, poses)
     views = render_views(
         system,
         scene.board,
@@ -146,26 +165,23 @@ def validate(
         tolerance_ri=tolerance_ri,
         # the comparisons are against the prescription's monochrome mapping
         auto_truth="geometric",
-        poses=scene.poses,
+        poses=list(scene.poses),
         spp=spp,
         focus_mm=system.focus_mm,
         seed=seed,
         progress=progress,
     )
     truth = lens_truth(system, sensor, object_distance_mm=scene.nc.reference_distance_mm)
-    chosen, why, fit_table = (
-        (camera_model, "as asked", None)
-        if camera_model != "auto"
-        else choose_camera_model(system, sensor, scene.nc.reference_distance_mm)
-    )
     dets = _detect_views(views, scene.board, progress)
     # one solve: renders have no outlier corners or views to drop
-    cal = calibrate_once(dets, scene.board.corners_mm, size, camera_model=chosen, solver=solver)
+    cal = calibrate_once(
+        dets, scene.board.corners_mm, size, camera_model=chosen, solver=solver, held_zero=held
+    )
     cam = CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi)
     comps, data = model_comparisons(
         cam, truth, sensor, tol, cal.std, covariance_or_none(cal, dets, scene.board.corners_mm)
     )
-    comps = [_with_views_needed(c, sum(v.found for v in cal.views)) for c in comps]
+    comps = [_with_views_needed(c, sum(v.found for v in cal.views), plan) for c in comps]
     comps.append(reprojection_comparison(cal, tol))
     comps.append(_non_centrality_comparison(scene.nc, truth, tol))
     # falloff: flat field through the same lens (and model, and the samples per pixel
@@ -185,12 +201,14 @@ def validate(
     comp, data["falloff"] = falloff_comparison(system, truth, sensor, fall, tol, seed)
     comps.append(comp)
     data["residuals"] = residual_vectors(dets, cal, scene.board)
+    data.update(uncertainty_data(cal, dets, scene.board.corners_mm))
     data["thumbnails"] = _render_thumbnails(views, flat, dets, f"{rendered_model}, {spp} spp")
     settings = {
         "lens": _lens_provenance(p),
         "target": scene.board.name,
         "target_reason": scene.reason,
-        "poses": poses,
+        "poses": len(scene.poses),
+        "view_plan": None if plan is None else plan.as_dict(),
         "model": rendered_model,
         "model_choice": views.truth["model_choice"],
         **_camera_model_settings(chosen, why, fit_table),
@@ -205,6 +223,24 @@ def validate(
         "calibration": cal.as_dict(),
     }
     return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
+
+
+def _calibrated_family(
+    system: OpticalSystem, sensor: SensorModel, camera_model: str, solver: str, distance_mm: float
+) -> tuple[str, str, Any, tuple[str, ...]]:
+    """Return the family to calibrate, why, the fit table it was chosen by, and the terms held.
+
+    ``camera_model="auto"``: :func:`choose_camera_model` at the boards' distance,
+    with the terms its cheapest fit does not need held at zero
+    (:func:`held_zero_terms`); a family asked for is calibrated whole.
+    """
+    if camera_model != "auto":
+        return camera_model, "as asked", None, ()
+    chosen, why, table = choose_camera_model(system, sensor, distance_mm)
+    held = held_zero_terms(chosen, table, solver)
+    if held:
+        why += f"; {', '.join(held)} held at zero (the fit needs none of them)"
+    return chosen, why, table, held
 
 
 def _camera_model_settings(chosen: str, why: str, fit_table: Any) -> dict[str, Any]:
@@ -225,13 +261,14 @@ def _board_distances(nc: NonCentrality) -> dict[str, float]:
     }
 
 
-def _with_views_needed(c: Comparison, views: int) -> Comparison:
+def _with_views_needed(c: Comparison, views: int, plan: ViewPlan | None) -> Comparison:
     """Add to an unresolved comparison how many views of this design would resolve it.
 
     A comparison whose σ exceeds a third of its tolerance could be resolved by more
     views of the same design (σ falls as 1/√views): ``views (3σ / tolerance)²``.
     Where that is more than four times as many, the design, not the count, is
-    what must change (more tilt, nearer boards, a bigger board).
+    what must change (more tilt, nearer boards, a bigger board). Where the view
+    design predicted the comparison unresolved, its advice is added.
     """
     if c.verdict != "inconclusive" or not c.noise_sigma or c.noise_sigma <= c.tolerance / 3:
         return c
@@ -239,7 +276,60 @@ def _with_views_needed(c: Comparison, views: int) -> Comparison:
     hint = f"about {needed} views of this design would resolve it (σ falls as 1/√views)"
     if needed > 4 * views:
         hint += "; more tilt, nearer or bigger boards would need fewer"
+    if plan is not None and f"{c.name}: " in plan.advice:
+        predicted = plan.advice.split(f"{c.name}: ")[1].split("; ")[0]
+        hint += f"; view design: {predicted}"
     return replace(c, detail=f"{c.detail}; {hint}")
+
+
+def _designed_views(
+    scene: _BoardScene,
+    sensor: SensorModel,
+    tol: dict[str, float],
+    chosen: str,
+    fit_table: Any,
+    held: tuple[str, ...],
+    count: int | None,
+    corner_noise_px: float = CORNER_NOISE_PX,
+) -> tuple[_BoardScene, ViewPlan | None]:
+    """Choose the views to render from the scene's candidate poses (:func:`design_views`).
+
+    ``count`` views, or as many as resolve every comparison that can be resolved.
+    The camera the design predicts with is the fit of the calibrated family to the
+    prescription (its cheapest fit where the family holds it); the
+    omnidirectional model, which the design does not cover, takes the first
+    ``count`` (or :data:`DRAWN_VIEWS`) candidates as they were drawn.
+    """
+    system = scene.system
+    fit = None
+    if chosen != "omnidir":
+        if fit_table is None:
+            fit_table = fit_camera_models(
+                system, sensor, distances_mm=[scene.nc.reference_distance_mm]
+            )
+        name = fit_table.recommended
+        fit = fit_table.model(name if name in CALIBRATED_FAMILIES.get(chosen, ()) else chosen)
+    if fit is None or fit.K is None:
+        plan = None
+        poses = list(scene.poses[: count or DRAWN_VIEWS])
+    else:
+        size = (sensor.width_px, sensor.height_px)
+        cam = CameraIntrinsics(chosen, fit.K, fit.dist, size, None)
+        truth = lens_truth(system, sensor, object_distance_mm=scene.nc.reference_distance_mm)
+        plan = design_views(
+            cam,
+            truth,
+            sensor,
+            scene.board,
+            list(scene.poses),
+            tol,
+            held_zero=held,
+            views=count,
+            corner_noise_px=corner_noise_px,
+        )
+        poses = list(plan.poses)
+    pts = np.concatenate([q.to_cam(scene.board.corners_mm) for q in poses])
+    return replace(scene, poses=poses, nc=non_centrality(system, sensor, pts)), plan
 
 
 def _setting_figures(system: OpticalSystem) -> dict[str, Any]:
@@ -522,6 +612,7 @@ def compare_real(
     data["residuals"] = (
         residual_vectors(dets, cal, board) if isinstance(board, Checkerboard) else []
     )
+    data.update(uncertainty_data(cal, dets, board.corners_mm))
     settings = {
         "lens": _lens_provenance(p),
         "images": [{"path": str(i), "sha256": _sha256(Path(i))} for i in images],

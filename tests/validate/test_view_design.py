@@ -1,0 +1,124 @@
+"""Views designed to decide: the predicted σ is the calibration's, and the design beats drawn views.
+
+The design's prediction is checked against what calibrating its own views gives:
+the corners of the chosen poses projected by the camera that holds the lens,
+with Gaussian noise of the assumed level, calibrated by OpenCV with the same
+terms held; the σ camval reports for those fits (independent code: the
+calibration's own Jacobian at its solution) must agree with the prediction to
+10 %.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from camval.calibrate.opencv import CameraIntrinsics, calibrate_opencv, project_points
+from camval.cli import main
+from camval.detect.checkerboard import Detection
+from camval.optics import load_lens
+from camval.sensor.spec import SensorModel
+from camval.trace.mapping import lens_truth
+from camval.trace.system import optical_system
+from camval.validate.camera_choice import choose_camera_model, held_zero_terms
+from camval.validate.run import CANDIDATE_VIEWS, _choose_board
+from camval.validate.tolerances import load_tolerances
+from camval.validate.view_design import DRAWN_VIEWS, MAX_VIEWS, MIN_VIEWS, design_views
+
+SENSOR = SensorModel(width_px=1280, height_px=960, pixel_pitch_um=20.0)
+
+
+@functools.cache
+def _scene(lens: str = "dgauss.50mm"):
+    p = load_lens(lens)
+    tol = load_tolerances(None, p.name)
+    scene = _choose_board(
+        optical_system(p, f_number=8.0), "auto", SENSOR, CANDIDATE_VIEWS, True, 0, 0.8
+    )
+    chosen, _, table = choose_camera_model(scene.system, SENSOR, scene.nc.reference_distance_mm)
+    fit = table.model(table.recommended)
+    cam = CameraIntrinsics(chosen, fit.K, fit.dist, (1280, 960), None)
+    truth = lens_truth(scene.system, SENSOR, object_distance_mm=scene.nc.reference_distance_mm)
+    return scene, cam, truth, tol, held_zero_terms(chosen, table, "opencv")
+
+
+def _design(views=None, lens="dgauss.50mm", **kw):
+    scene, cam, truth, tol, held = _scene(lens)
+    return design_views(
+        cam, truth, SENSOR, scene.board, list(scene.poses), tol, held_zero=held, views=views, **kw
+    )
+
+
+def test_predicted_sigma_is_the_calibrations() -> None:
+    scene, cam, _, _, held = _scene()
+    plan = _design(views=12)
+    predicted = {p.name: p.sigma for p in plan.predicted}
+    rng = np.random.default_rng(3)
+    fx_pct, pp = [], []
+    for _ in range(4):
+        dets = []
+        for k, q in enumerate(plan.poses):
+            rvec = cv2.Rodrigues(q.R)[0].ravel()
+            px = project_points(
+                cam.camera_model, scene.board.corners_mm, rvec, q.t_mm, cam.K, cam.dist
+            )
+            px = px + rng.normal(0.0, plan.corner_noise_px, px.shape)
+            dets.append(Detection(f"v{k}", True, px, np.arange(len(px)), "", (1280, 960)))
+        res = calibrate_opencv(dets, scene.board.corners_mm, (1280, 960), held_zero=held)
+        fx_pct.append(100 * res.std["fx"] / _scene()[2].f_eq_px)
+        pp.append(math.hypot(res.std["cx"], res.std["cy"]))
+    assert np.mean(fx_pct) == pytest.approx(predicted["focal_length_fx"], rel=0.1)
+    assert np.mean(pp) == pytest.approx(predicted["principal_point"], rel=0.1)
+
+
+def test_designed_views_beat_the_views_as_drawn() -> None:
+    scene, cam, truth, tol, held = _scene()
+    designed = _design(views=10)
+    drawn = design_views(
+        cam, truth, SENSOR, scene.board, list(scene.poses[:10]), tol, held_zero=held, views=10
+    )
+    worst = {p.name: p.ratio for p in designed.predicted}
+    as_drawn = {p.name: p.ratio for p in drawn.predicted}
+    # asked for a count, the design spends it on the worst comparison
+    assert worst["principal_point"] < 0.8 * as_drawn["principal_point"]
+    assert max(worst.values()) < max(as_drawn.values())
+
+
+def test_the_count_is_the_fewest_that_resolve_and_the_rest_is_said() -> None:
+    plan = _design()
+    assert MIN_VIEWS <= len(plan.poses) < MAX_VIEWS
+    unresolved = [p for p in plan.predicted if p.ratio > 1.0]
+    resolved = [p for p in plan.predicted if p.ratio <= 1.0]
+    # the double-Gauss's principal point needs hundreds of views of this board
+    assert [p.name for p in unresolved] == ["principal_point"]
+    assert not plan.resolved and "principal_point: predicted σ" in plan.advice
+    assert "views to resolve" in plan.advice
+    assert len(resolved) == 6
+    # one view fewer leaves a comparison it resolves unresolved
+    fewer = _design(views=len(plan.poses) - 1)
+    if len(plan.poses) > MIN_VIEWS:
+        assert sum(p.ratio > 1.0 for p in fewer.predicted) > 1
+
+
+def test_plan_prints_the_views_to_shoot(capsys) -> None:
+    assert main(["plan", "dgauss.50mm", "--views", "9", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert len(doc["views"]) == 9
+    assert {"distance_mm", "tilt_deg", "centre_px"} <= set(doc["views"][0])
+    assert {p["name"] for p in doc["predicted"]} >= {"principal_point", "focal_length_fx"}
+    assert main(["plan", "dgauss.50mm", "--views", "9"]) == 0
+    text = capsys.readouterr().out
+    assert "9 views of checkerboard_9x6_20mm" in text and "principal_point" in text
+
+
+def test_a_lens_no_design_resolves_takes_the_drawn_count_and_says_so() -> None:
+    plan = _design(lens="telephoto.250mm")
+    at_most = {p.name for p in plan.predicted if p.ratio > 1.0}
+    assert len(plan.poses) == DRAWN_VIEWS and not plan.resolved
+    assert "principal_point" in at_most
+    assert all(f"{name}: predicted σ" in plan.advice for name in at_most)
