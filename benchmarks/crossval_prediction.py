@@ -9,8 +9,11 @@ prediction) and the verdicts; then the real LifeCam sets, seed by seed, with
 the causes the residuals show. Prints Markdown tables (BENCHMARKS.md,
 "Cross-validation: measured against predicted")::
 
-    python benchmarks/crossval_prediction.py [--seeds 30] [--rendered 3] [--real-seeds 5]
+    python benchmarks/crossval_prediction.py [--seeds 20] [--rendered 3] [--real-seeds 5]
         [--only synthetic,rendered,real]
+
+About 2.5 minutes with the defaults on a 2-core box (BENCHMARKS.md's table: --seeds 30,
+4 minutes).
 """
 
 from __future__ import annotations
@@ -146,6 +149,7 @@ def real(seeds: int) -> list[str]:
         "| full-image measured / predicted px |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
+    print("\n".join(rows), flush=True)
     for folder, pattern, target in sets:
         paths = [str(p) for p in sorted((REAL / folder).glob(pattern))]
         dets, size = detect_in_images(paths, target, progress=False)
@@ -163,7 +167,7 @@ def real(seeds: int) -> list[str]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=30, help="synthetic seeds per case")
+    ap.add_argument("--seeds", type=int, default=20, help="synthetic seeds per case")
     ap.add_argument("--rendered", type=int, default=3, help="rendered sets (3 splits each)")
     ap.add_argument("--real-seeds", type=int, default=5, help="split seeds per real set")
     ap.add_argument("--only", default="synthetic,rendered,real")

@@ -278,16 +278,11 @@ def cross_validate(
     Raises
     ------
     CalibrationError
-        Fewer than six usable views (three a half), the omnidirectional model, or
-        models that do not invert over half of the image.
+        Fewer than six usable views (three a half), the omnidirectional model,
+        models that do not invert over half of the image, or ``corner_errors``
+        neither ``"independent"`` nor a model.
     """
-    if camera_model == "omnidir":
-        raise CalibrationError("--cross-validate supports the pinhole models and fisheye")
-    used, _ = usable_views(detections)
-    if len(used) < 6:
-        raise CalibrationError(
-            f"cross-validation needs at least 6 views with the board (3 a half), got {len(used)}"
-        )
+    used = _checked_views(detections, camera_model, corner_errors)
     how = {"camera_model": camera_model, "solver": solver, "device": device}
     halves = _calibrate_halves(detections, used, corners_mm, image_size, seed=seed, **how)
     w, h = image_size
@@ -324,6 +319,27 @@ def cross_validate(
         residual_checks=checks,
         corner_errors="independent" if isinstance(corner_errors, str) else "field",
     )
+
+
+def _checked_views(
+    detections: list[Detection],
+    camera_model: str,
+    corner_errors: Literal["independent"] | CornerErrorModel,
+) -> list[Detection]:
+    """Return the usable views, or refuse what cross-validation cannot do."""
+    if camera_model == "omnidir":
+        raise CalibrationError("--cross-validate supports the pinhole models and fisheye")
+    if isinstance(corner_errors, str) and corner_errors != "independent":
+        raise CalibrationError(
+            f"corner_errors: {corner_errors!r}; give 'independent' or a CornerErrorModel "
+            "(camval.calibrate.corner_errors.estimate_corner_error_model measures one)"
+        )
+    used, _ = usable_views(detections)
+    if len(used) < 6:
+        raise CalibrationError(
+            f"cross-validation needs at least 6 views with the board (3 a half), got {len(used)}"
+        )
+    return used
 
 
 def _calibrate_halves(

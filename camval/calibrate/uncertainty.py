@@ -311,9 +311,7 @@ def parameter_covariance(
     names = intrinsic_names_for(camera_model, len(np.ravel(dist)))
     T = _aspect_map(len(names), float(K[0, 0]), float(K[1, 1])) if fix_aspect else None
     held = np.isin(names, held_zero)
-    views = reduced_views(
-        camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, T, held
-    )
+    views = reduced_views(camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, T, held)
     m = sum(len(v.residuals) for v in views)
     n = views[0].triangle.shape[1] - int(held.sum()) + 6 * len(views)
     if m <= n:

@@ -22,7 +22,7 @@ from camval.sensor.spec import SensorModel
 from camval.targets.poses import Pose
 from camval.trace.system import optical_system
 from camval.validate.camera_choice import choose_camera_model, held_zero_terms
-from camval.validate.run import CANDIDATE_VIEWS, _choose_board, _designed_views
+from camval.validate.run import _designed_views, candidate_scene
 from camval.validate.tolerances import load_tolerances
 from camval.validate.view_design import CORNER_NOISE_PX, ViewPlan
 
@@ -139,15 +139,7 @@ def plan_views(
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     tol = load_tolerances(tolerances, p.name)
     system = optical_system(p, f_number=f_number, focus_mm=focus_mm)
-    scene = _choose_board(
-        system,
-        target,
-        sensor,
-        CANDIDATE_VIEWS,
-        focus_mm is None,
-        seed,
-        0.8 * tol["non_centrality_px"],
-    )
+    scene = candidate_scene(system, target, sensor, focus_mm is None, seed, tol)
     chosen, _, table = choose_camera_model(scene.system, sensor, scene.nc.reference_distance_mm)
     held = held_zero_terms(chosen, table, "opencv")
     scene, design = _designed_views(scene, sensor, tol, chosen, table, held, views, corner_noise_px)

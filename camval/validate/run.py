@@ -142,15 +142,7 @@ def validate(
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     tol = load_tolerances(tolerances, p.name)
     lens_at_f = optical_system(p, f_number=f_number, focus_mm=focus_mm)
-    scene = _choose_board(
-        lens_at_f,
-        target,
-        sensor,
-        CANDIDATE_VIEWS,
-        focus_mm is None,
-        seed,
-        0.8 * tol["non_centrality_px"],
-    )
+    scene = candidate_scene(lens_at_f, target, sensor, focus_mm is None, seed, tol)
     system = scene.system
     chosen, why, fit_table, held = _calibrated_family(
         system, sensor, camera_model, solver, scene.nc.reference_distance_mm
@@ -363,6 +355,23 @@ class _BoardScene:
     poses: list[Pose]
     nc: NonCentrality
     reason: str
+
+
+def candidate_scene(
+    system: OpticalSystem,
+    target: str,
+    sensor: SensorModel,
+    autofocus: bool,
+    seed: int,
+    tol: dict[str, float],
+) -> _BoardScene:
+    """Return the board and the :data:`CANDIDATE_VIEWS` poses the view design chooses from.
+
+    :func:`_choose_board` with the non-centrality held to 0.8 of its tolerance.
+    """
+    return _choose_board(
+        system, target, sensor, CANDIDATE_VIEWS, autofocus, seed, 0.8 * tol["non_centrality_px"]
+    )
 
 
 def _choose_board(

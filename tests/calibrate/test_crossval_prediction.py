@@ -18,7 +18,7 @@ from camval.calibrate.corner_errors import (
 )
 from camval.calibrate.crossval import cross_validate, ratio_tail_probability
 from camval.calibrate.misfit import residual_checks
-from camval.calibrate.opencv import corners_used
+from camval.calibrate.opencv import CalibrationError, corners_used
 from camval.calibrate.robust import calibrate_robust
 from tests.calibrate import crossval_sets as cs
 
@@ -60,7 +60,8 @@ def test_a_right_model_differs_as_its_covariances_predict(family):
     assert MEAN_P_WINDOW[0] < mean_p < MEAN_P_WINDOW[1], mean_p
     verdicts = [r.verdict for r in runs]
     assert verdicts.count("fail") == 0 and verdicts.count("pass") >= 20, verdicts
-    # a covariance 2x too small would put the RMS at 1.6-1.8 and the mean p near 0.2
+    # a covariance 4x too small (σ halved; measured): RMS 1.64 and 1.74, mean p 0.26
+    # and 0.20, 3 fails each: every one of these three checks fails
     for r in runs:
         assert r.covered_rms_px <= r.rms_px * 1.5 and r.corner_errors == "independent"
         assert r.ratio == pytest.approx(r.covered_rms_px / r.covered_predicted_rms_px)
@@ -226,6 +227,9 @@ def test_the_verdict_rule():
     assert "correlated over the image" not in field
     # many equal directions: 1.8 is beyond a right model's 1 %
     assert judge(_comparison(1.8, 1.0, np.ones(16)), 500, checks, "independent")[2] == "fail"
+    # "field" alone names no model: refused before any work
+    with pytest.raises(CalibrationError, match="give 'independent' or a CornerErrorModel"):
+        cross_validate(d, cs.BOARD.corners_mm, cs.SIZE, corner_errors="field")
     # no prediction, too little coverage
     for comp, n in ((_comparison(1.0, math.nan, one), 500), (_comparison(1.0, 1.0, one), 19)):
         ratio, p, verdict, detail = judge(comp, n, checks, "independent")
@@ -308,10 +312,10 @@ def test_a_right_model_over_sixty_seeds(family):
 def test_detected_corners_on_camval_renders_keep_to_the_prediction_either_way():
     # camval's renders of the double-Gauss (640 x 480, 4 spp), corners detected, the
     # error model measured from their truth: iid 0.13-0.16 px, fields over each view
-    # 0.02-0.04 px, shared 0-0.02 px. Measured over 3 sets x 3 splits (splits 0-3 of
-    # sets 0-2: independent ratio RMS 1.08, field 1.04): the errors are mostly
-    # independent here and both predictions hold; the field model's prediction is
-    # the larger (by 2-7 %). The shared field moves both halves alike and cancels in
+    # 0.02-0.04 px, shared 0-0.02 px. Measured over these 3 sets x 3 splits: ratio
+    # RMS 1.22 independent, 1.17 field (7 and 8 of 9 pass, none fail): the errors are
+    # mostly independent here and both predictions hold; the field model's
+    # prediction is the larger (by 2-7 %). The shared field moves both halves alike and cancels in
     # their difference, so the 1.6x of the σ on detected corners against truth
     # (docs/calibration.md) is not a 1.6x cross-validation ratio
     independent, field = [], []
