@@ -16,10 +16,16 @@ from collections.abc import Callable
 import numpy as np
 
 from camval.calibrate.opencv import CalibrationError, CalibrationResult, corners_used
-from camval.calibrate.uncertainty import intrinsic_names_for, parameter_covariance
+from camval.calibrate.uncertainty import (
+    ParameterCovariance,
+    intrinsic_names_for,
+    parameter_covariance,
+)
 from camval.detect.checkerboard import Detection
 
 __all__ = [
+    "calibration_covariance",
+    "calibration_points",
     "covariance_root",
     "intrinsic_covariance",
     "intrinsic_names",
@@ -94,6 +100,72 @@ def spread_after_refit(G: np.ndarray, J_refit: np.ndarray) -> np.ndarray:
     return G - J_refit @ np.linalg.lstsq(J_refit, G, rcond=None)[0]
 
 
+def calibration_points(
+    result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Return the board corners (mm) and their detected pixels of every view a calibration used.
+
+    Parameters
+    ----------
+    result : CalibrationResult
+    detections : list of Detection
+        The detections it was made from, one per entry of ``result.views``; the
+        corners a robust calibration dropped (``ViewResult.dropped_corners``) are
+        left out, as in the solve.
+    corners_mm : ndarray of shape (N, 3)
+
+    Returns
+    -------
+    corners_mm, corners_px : lists of V ndarrays of shapes (N_v, 3) and (N_v, 2)
+        One pair per pose of ``result``, in its order.
+
+    Raises
+    ------
+    CalibrationError
+        The detections do not match the result's views.
+    """
+    if len(detections) != len(result.views):
+        raise CalibrationError(
+            f"{len(detections)} detections for a calibration of {len(result.views)} views"
+        )
+    used = [d for d in corners_used(detections, result) if d is not None]
+    if len(used) != len(result.rvecs):
+        raise CalibrationError(
+            f"{len(used)} detections were used but the calibration has {len(result.rvecs)} poses"
+        )
+    obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
+    img = [np.asarray(d.corners_px, dtype=np.float64) for d in used]
+    return obj, img
+
+
+def calibration_covariance(
+    result: CalibrationResult,
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    *,
+    fix_aspect: bool = False,
+) -> ParameterCovariance:
+    """Return the covariance of a calibration's intrinsics and poses (its solve's corners).
+
+    :func:`~camval.calibrate.uncertainty.parameter_covariance` over the corners
+    :func:`calibration_points` gives, with the terms the solve held at zero
+    (``result.held_zero``); ``fix_aspect`` says it held ``fx / fy``.
+    """
+    obj, img = calibration_points(result, detections, corners_mm)
+    return parameter_covariance(
+        result.camera_model,
+        obj,
+        img,
+        result.K,
+        result.dist,
+        result.rvecs,
+        result.tvecs,
+        result.xi,
+        fix_aspect=fix_aspect,
+        held_zero=result.held_zero,
+    )
+
+
 def intrinsic_covariance(
     result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
 ) -> np.ndarray:
@@ -111,17 +183,4 @@ def intrinsic_covariance(
     """
     if result.camera_model == "omnidir":
         raise CalibrationError("the covariance is computed for pinhole and fisheye models only")
-    used = [d for d in corners_used(detections, result) if d is not None]
-    obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
-    img = [np.asarray(d.corners_px, dtype=np.float64) for d in used]
-    cov = parameter_covariance(
-        result.camera_model,
-        obj,
-        img,
-        result.K,
-        result.dist,
-        result.rvecs,
-        result.tvecs,
-        held_zero=result.held_zero,
-    )
-    return cov.intrinsic_covariance
+    return calibration_covariance(result, detections, corners_mm).intrinsic_covariance

@@ -34,6 +34,7 @@ import numpy as np
 
 from camval.calibrate.corner_errors import CornerErrorModel
 from camval.calibrate.covariance import (
+    calibration_points,
     covariance_root,
     intrinsic_covariance,
     intrinsic_vector,
@@ -46,10 +47,10 @@ from camval.calibrate.opencv import (
     CalibrationError,
     CalibrationResult,
     CameraModel,
-    corners_used,
     project_points,
     usable_views,
 )
+from camval.calibrate.projection_uncertainty import unproject
 from camval.calibrate.robust import calibrate_robust
 from camval.calibrate.uncertainty import reduced_views, scaled_inverse
 from camval.detect.checkerboard import Detection
@@ -163,32 +164,13 @@ def _finite(x: float | None) -> float | None:
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def _unproject(model: str, pix: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Unproject pixels (N, 2) to unit rays (N, 3) (NaN where the model does not invert)."""
-    import cv2
-
-    crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-    pts = np.ascontiguousarray(pix, dtype=np.float64).reshape(-1, 1, 2)
-    if model == "fisheye":
-        xy = cv2.fisheye.undistortPoints(pts, K, dist, criteria=crit).reshape(-1, 2)
-    else:
-        xy = cv2.undistortPoints(pts, K, dist, criteria=crit).reshape(-1, 2)
-    rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    # the inverse must come back to the pixel; elsewhere the model does not invert
-    back = project_points(model, rays, np.zeros(3), np.zeros(3), K, dist)
-    bad = ~np.all(np.isfinite(back), axis=1) | (np.linalg.norm(back - pix, axis=1) > 1e-3)
-    rays[bad] = np.nan
-    return rays
-
-
 def _difference(
     model: str, pix: np.ndarray, theta_a: np.ndarray, theta_b: np.ndarray, rvec: np.ndarray
 ) -> np.ndarray:
     """Model B's projection of model A's rays, rotated, less the pixels (N, 2)."""
     Ka, da = with_intrinsics(theta_a)
     Kb, db = with_intrinsics(theta_b)
-    rays = _unproject(model, pix, Ka, da)
+    rays = unproject(model, pix, Ka, da)
     out = np.full_like(pix, np.nan)
     ok = np.all(np.isfinite(rays), axis=1)
     out[ok] = project_points(model, rays[ok], rvec, np.zeros(3), Kb, db) - pix[ok]
@@ -432,9 +414,7 @@ def _field_joint_covariance(
     """Covariance (2 P, 2 P) of both halves' intrinsics under a corner error model."""
     maps, positions = [], []
     for fit, dets, _ in halves:
-        used = [d for d in corners_used(dets, fit) if d is not None]
-        obj = [np.asarray(corners_mm[d.ids], dtype=np.float64) for d in used]
-        img = [np.asarray(d.corners_px, dtype=np.float64) for d in used]
+        obj, img = calibration_points(fit, dets, corners_mm)
         views = reduced_views(
             fit.camera_model, obj, img, fit.K, fit.dist, fit.rvecs, fit.tvecs, fit.xi
         )

@@ -34,16 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from camval.calibrate.opencv import (
-    CalibrationError,
-    CalibrationResult,
-    corners_used,
-    project_points,
-)
+from camval.calibrate.covariance import calibration_covariance
+from camval.calibrate.opencv import CalibrationError, CalibrationResult, project_points
 from camval.calibrate.uncertainty import (
     ParameterCovariance,
     intrinsic_names_for,
-    parameter_covariance,
     view_jacobian,
 )
 from camval.detect.checkerboard import Detection
@@ -55,6 +50,7 @@ __all__ = [
     "mean_frames_jacobian",
     "projection_uncertainty",
     "uncertainty_data",
+    "uncertainty_or_none",
     "unproject",
 ]
 
@@ -396,40 +392,29 @@ def _calibration_covariance(
             "the projection uncertainty of a solve with a warped board is not computed: "
             "the covariance holds the board flat"
         )
-    if len(detections) != len(result.views):
-        raise CalibrationError(
-            f"{len(detections)} detections for a calibration of {len(result.views)} views"
-        )
-    used = [d for d in corners_used(detections, result) if d is not None]
-    if len(used) != len(result.rvecs):
-        raise CalibrationError(
-            f"{len(used)} detections were used but the calibration has {len(result.rvecs)} poses"
-        )
-    return parameter_covariance(
-        result.camera_model,
-        [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used],
-        [np.asarray(d.corners_px, dtype=np.float64) for d in used],
-        result.K,
-        result.dist,
-        result.rvecs,
-        result.tvecs,
-        result.xi,
-        fix_aspect=fix_aspect,
-        held_zero=result.held_zero,
-    )
+    return calibration_covariance(result, detections, corners_mm, fix_aspect=fix_aspect)
+
+
+def uncertainty_or_none(
+    result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
+) -> ProjectionUncertainty | None:
+    """:func:`projection_uncertainty` at infinity, or None where it cannot be had.
+
+    None where it raises a :class:`~camval.calibrate.results.CalibrationError`
+    (no more residuals than parameters, a warped board).
+    """
+    try:
+        return projection_uncertainty(result, detections, corners_mm)
+    except CalibrationError:
+        return None
 
 
 def uncertainty_data(
     result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
 ) -> dict[str, Any]:
-    """``{"uncertainty": ...}`` at infinity for a report's data, ``{}`` where it cannot be had.
+    """``{"uncertainty": ...}`` for a report's data, ``{}`` where there is none.
 
-    Empty where :func:`projection_uncertainty` raises a
-    :class:`~camval.calibrate.results.CalibrationError` (no more residuals than
-    parameters).
+    See :func:`uncertainty_or_none`.
     """
-    try:
-        pu = projection_uncertainty(result, detections, corners_mm)
-    except CalibrationError:
-        return {}
-    return {"uncertainty": pu.as_dict()}
+    pu = uncertainty_or_none(result, detections, corners_mm)
+    return {} if pu is None else {"uncertainty": pu.as_dict()}

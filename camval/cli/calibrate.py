@@ -85,6 +85,7 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     from camval.calibrate.io import write_calibration
     from camval.calibrate.opencv import CameraIntrinsics, InitialIntrinsics
+    from camval.calibrate.projection_uncertainty import uncertainty_or_none
     from camval.calibrate.robust import calibrate_robust
     from camval.detect.images import detect_in_images
     from camval.errors import CamvalError
@@ -120,7 +121,9 @@ def _calibrate(args: argparse.Namespace) -> int:
 
         cv = cross_validate(detections, target.corners_mm, size, seed=args.seed, **how)
         extra["cross_validation"] = cv.as_dict()
-    uncertainty = _projection_uncertainty(result, detections, target.corners_mm, extra)
+    uncertainty = uncertainty_or_none(result, detections, target.corners_mm)
+    if uncertainty is not None:
+        extra["uncertainty"] = uncertainty.as_dict()
     pitch = None if args.pixel_um is None else args.pixel_um / 1000.0
     if guess_file is not None:
         extra["guess"] = guess_file.as_dict()
@@ -159,26 +162,6 @@ def _calibrate(args: argparse.Namespace) -> int:
             print(_cross_validation_line(cvd))
         print(f"Wrote {', '.join(str(q) for q in [yaml_path, json_path, *exported])}")
     return 0
-
-
-def _projection_uncertainty(
-    result: Any, detections: list[Any], corners_mm: Any, extra: dict[str, Any]
-) -> Any:
-    """Return the calibration's projection uncertainty at infinity and add it to ``extra``.
-
-    mrcal's mean-frames σ over a 17 x 13 grid
-    (:func:`camval.calibrate.projection_uncertainty.projection_uncertainty`), as
-    ``extra["uncertainty"]``; None (and no key) where it has none.
-    """
-    from camval.calibrate.projection_uncertainty import projection_uncertainty
-    from camval.calibrate.results import CalibrationError
-
-    try:
-        pu = projection_uncertainty(result, detections, corners_mm)
-    except CalibrationError:
-        return None
-    extra["uncertainty"] = pu.as_dict()
-    return pu
 
 
 def _cross_validation_line(cvd: dict[str, Any]) -> str:

@@ -21,8 +21,7 @@ from camval.optics.prescription import Prescription
 from camval.sensor.spec import SensorModel
 from camval.targets.poses import Pose
 from camval.trace.system import optical_system
-from camval.validate.camera_choice import choose_camera_model, held_zero_terms
-from camval.validate.run import _designed_views, candidate_scene
+from camval.validate.run import calibrated_family, candidate_scene, designed_views
 from camval.validate.tolerances import load_tolerances
 from camval.validate.view_design import CORNER_NOISE_PX, ViewPlan
 
@@ -140,9 +139,10 @@ def plan_views(
     tol = load_tolerances(tolerances, p.name)
     system = optical_system(p, f_number=f_number, focus_mm=focus_mm)
     scene = candidate_scene(system, target, sensor, focus_mm is None, seed, tol)
-    chosen, _, table = choose_camera_model(scene.system, sensor, scene.nc.reference_distance_mm)
-    held = held_zero_terms(chosen, table, "opencv")
-    scene, design = _designed_views(scene, sensor, tol, chosen, table, held, views, corner_noise_px)
+    chosen, _, table, held = calibrated_family(
+        scene.system, sensor, "auto", "opencv", scene.nc.reference_distance_mm
+    )
+    scene, design = designed_views(scene, sensor, tol, chosen, table, held, views, corner_noise_px)
     if design is None:
         raise CamvalError(f"{p.name}: no camera-model fit of this lens to design views with")
     centre = scene.board.corners_mm.mean(axis=0)

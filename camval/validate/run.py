@@ -144,10 +144,10 @@ def validate(
     lens_at_f = optical_system(p, f_number=f_number, focus_mm=focus_mm)
     scene = candidate_scene(lens_at_f, target, sensor, focus_mm is None, seed, tol)
     system = scene.system
-    chosen, why, fit_table, held = _calibrated_family(
+    chosen, why, fit_table, held = calibrated_family(
         system, sensor, camera_model, solver, scene.nc.reference_distance_mm
     )
-    scene, plan = _designed_views(scene, sensor, tol, chosen, fit_table, held, poses)
+    scene, plan = designed_views(scene, sensor, tol, chosen, fit_table, held, poses)
     views = render_views(
         system,
         scene.board,
@@ -217,7 +217,7 @@ def validate(
     return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
 
 
-def _calibrated_family(
+def calibrated_family(
     system: OpticalSystem, sensor: SensorModel, camera_model: str, solver: str, distance_mm: float
 ) -> tuple[str, str, Any, tuple[str, ...]]:
     """Return the family to calibrate, why, the fit table it was chosen by, and the terms held.
@@ -268,13 +268,13 @@ def _with_views_needed(c: Comparison, views: int, plan: ViewPlan | None) -> Comp
     hint = f"about {needed} views of this design would resolve it (σ falls as 1/√views)"
     if needed > 4 * views:
         hint += "; more tilt, nearer or bigger boards would need fewer"
-    if plan is not None and f"{c.name}: " in plan.advice:
-        predicted = plan.advice.split(f"{c.name}: ")[1].split("; ")[0]
-        hint += f"; view design: {predicted}"
+    predicted = None if plan is None else plan.unresolved(c.name)
+    if predicted is not None:
+        hint += f"; view design: {predicted.remedy()}"
     return replace(c, detail=f"{c.detail}; {hint}")
 
 
-def _designed_views(
+def designed_views(
     scene: _BoardScene,
     sensor: SensorModel,
     tol: dict[str, float],

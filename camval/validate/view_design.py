@@ -77,16 +77,44 @@ _PREDICTED = {
 
 @dataclass(frozen=True)
 class PredictedComparison:
-    """One comparison's predicted σ against the third of its tolerance it must reach."""
+    """One comparison's predicted σ against the third of its tolerance it must reach.
+
+    Attributes
+    ----------
+    name : str
+    sigma : float
+        σ the chosen views predict, in the comparison's unit.
+    tolerance : float
+    sigma_at_most : float
+        σ the most views the design could take predict (:data:`MAX_VIEWS`, or
+        the count asked for).
+    most_views : int
+        That count.
+    """
 
     name: str
     sigma: float
     tolerance: float
+    sigma_at_most: float
+    most_views: int
 
     @property
     def ratio(self) -> float:
         """``σ / (tolerance / 3)``: at most 1 resolves."""
         return self.sigma / (self.tolerance / 3) if self.tolerance > 0 else math.inf
+
+    @property
+    def views_to_resolve(self) -> int:
+        """Views like the most the design takes that would resolve it (σ falls as 1/√views)."""
+        return math.ceil(self.most_views * (3 * self.sigma_at_most / self.tolerance) ** 2)
+
+    def remedy(self) -> str:
+        """Say what the design predicts for this comparison and what would resolve it."""
+        return (
+            f"predicted σ {self.sigma:.3g} with these views, {self.sigma_at_most:.3g} with "
+            f"{self.most_views}, against {self.tolerance / 3:.3g} (a third of its tolerance), "
+            f"about {self.views_to_resolve} views to resolve"
+        )
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
@@ -107,19 +135,32 @@ class ViewPlan:
         Each comparison's σ the chosen views predict.
     corner_noise_px : float
         The corner noise per axis assumed, px.
-    resolved : bool
-        Every comparison predicted at σ ≤ tolerance / 3.
-    advice : str
-        Where not resolved: how many views of this design would, or that the
-        design must change; empty otherwise.
     """
 
     poses: tuple[Pose, ...]
     candidates: int
     predicted: tuple[PredictedComparison, ...]
     corner_noise_px: float
-    resolved: bool
-    advice: str
+
+    @property
+    def resolved(self) -> bool:
+        """Every comparison predicted at σ ≤ tolerance / 3."""
+        return all(p.ratio <= 1.0 for p in self.predicted)
+
+    @property
+    def advice(self) -> str:
+        """What would resolve the comparisons these views leave unresolved (empty if none)."""
+        parts = [f"{p.name}: {p.remedy()}" for p in self.predicted if p.ratio > 1.0]
+        if not parts:
+            return ""
+        return (
+            "; ".join(parts) + " (a board with more corners, or more perspective than the "
+            "lens's field gives, would need fewer)"
+        )
+
+    def unresolved(self, name: str) -> PredictedComparison | None:
+        """Return the named comparison's prediction where these views leave it unresolved."""
+        return next((p for p in self.predicted if p.name == name and p.ratio > 1.0), None)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form (the ``view_plan`` of a validation's settings)."""
@@ -251,33 +292,24 @@ def design_views(
     predictor = _prediction(cam, truth, sensor, held_zero)
     info = _view_information(cam, board, candidates, predictor.free)
     thirds = np.array([tolerances[_PREDICTED[n]] / 3 for n in _PREDICTED])
-    goal = np.ones(len(thirds), bool)
-    order, ratios = _greedy(predictor, info, thirds, goal, want, corner_noise_px)
-    at_most = ratios[-1]
+    everything = np.ones(len(thirds), bool)
+    # choosing the count: stop once everything resolves (no later view is needed)
+    stop = None if views is not None else everything
+    order, ratios = _greedy(predictor, info, thirds, everything, want, corner_noise_px, stop)
+    at_most = ratios[-1] * thirds
     if views is None:
         # spend no views on what even the most views cannot resolve
-        goal = at_most <= 1.0
+        goal = ratios[-1] <= 1.0
         if goal.any() and not goal.all():
-            order, ratios = _greedy(predictor, info, thirds, goal, want, corner_noise_px)
-        done = [
-            k
-            for k in range(len(order))
-            if goal.any() and k + 1 >= MIN_VIEWS and ratios[k][goal].max() <= 1.0
-        ]
-        count = done[0] + 1 if done else min(len(order), DRAWN_VIEWS)
-        order, ratios = order[:count], ratios[:count]
-    sigmas = ratios[-1] * thirds
+            order, ratios = _greedy(predictor, info, thirds, goal, want, corner_noise_px, goal)
+        if not goal.any() or ratios[-1][goal].max() > 1.0:
+            order, ratios = order[:DRAWN_VIEWS], ratios[:DRAWN_VIEWS]
     predicted = tuple(
-        PredictedComparison(n, float(s), float(tolerances[_PREDICTED[n]]))
-        for n, s in zip(_PREDICTED, sigmas, strict=True)
+        PredictedComparison(n, float(s), float(tolerances[_PREDICTED[n]]), float(m), want)
+        for n, s, m in zip(_PREDICTED, ratios[-1] * thirds, at_most, strict=True)
     )
     return ViewPlan(
-        tuple(candidates[k] for k in order),
-        len(candidates),
-        predicted,
-        corner_noise_px,
-        bool(ratios[-1].max() <= 1.0),
-        _advice(predicted, at_most * thirds, want),
+        tuple(candidates[k] for k in order), len(candidates), predicted, corner_noise_px
     )
 
 
@@ -288,16 +320,21 @@ def _greedy(
     goal: np.ndarray,
     count: int,
     noise_px: float,
+    stop: np.ndarray | None = None,
 ) -> tuple[list[int], list[np.ndarray]]:
     """Add views one at a time, each the one that most lowers the goal comparisons' cost.
 
-    Returns the views in the order taken (the first candidate first) and, after
-    each, every comparison's ``σ / (tolerance / 3)``.
+    Up to ``count`` views; with ``stop``, no more once those comparisons resolve
+    with at least :data:`MIN_VIEWS`. Returns the views in the order taken (the
+    first candidate first) and, after each, every comparison's
+    ``σ / (tolerance / 3)``.
     """
     order = [0]
     total = info[0].copy()
     ratios = [predictor.sigmas(_covariance(total, noise_px)) / thirds]
     while len(order) < count:
+        if stop is not None and len(order) >= MIN_VIEWS and ratios[-1][stop].max() <= 1.0:
+            break
         best, best_cost = -1, math.inf
         for k in range(len(info)):
             if k in order:
@@ -310,29 +347,3 @@ def _greedy(
         total += info[best]
         ratios.append(best_r)
     return order, ratios
-
-
-def _advice(
-    predicted: tuple[PredictedComparison, ...], sigma_at_most: np.ndarray, most: int
-) -> str:
-    """Say what would resolve the comparisons these views leave unresolved (empty if none).
-
-    ``sigma_at_most`` is each comparison's σ with the ``most`` views the design
-    may take.
-    """
-    parts = []
-    for p, s_most in zip(predicted, sigma_at_most, strict=True):
-        if p.ratio <= 1.0:
-            continue
-        third = p.tolerance / 3
-        needed = math.ceil(most * (s_most / third) ** 2)
-        parts.append(
-            f"{p.name}: predicted σ {p.sigma:.3g} with these views, {s_most:.3g} with {most}, "
-            f"against {third:.3g} (a third of its tolerance), about {needed} views to resolve"
-        )
-    if not parts:
-        return ""
-    return (
-        "; ".join(parts) + " (a board with more corners, or more perspective than the "
-        "lens's field gives, would need fewer)"
-    )
