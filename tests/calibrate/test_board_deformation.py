@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import functools
 import json
-import shutil
+import os
 import subprocess
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -66,8 +67,10 @@ def test_basis_is_mrcal_parabola():
     assert moved[:, 2].max() == pytest.approx(1.0 - (2 * 4 / 8 - 1) ** 2)
 
 
-@pytest.mark.skipif(shutil.which("python3") is None, reason="no system python")
+@pytest.mark.skipif(not Path("/usr/bin/python3").exists(), reason="no system python")
 def test_basis_matches_mrcal_ref_calibration_object():
+    """Against mrcal itself (Debian's python3-mrcal); ``CAMVAL_REQUIRE_MRCAL`` (set by
+    ``.ci/run``, which installs it) makes a missing mrcal a failure, not a skip."""
     code = (
         "import mrcal, numpy as np, json; "
         "o = mrcal.ref_calibration_object(9, 6, 20.0, calobject_warp=np.array([0.8, -0.5])); "
@@ -75,6 +78,8 @@ def test_basis_matches_mrcal_ref_calibration_object():
     )
     run = subprocess.run(["/usr/bin/python3", "-c", code], capture_output=True, text=True)
     if run.returncode != 0 and "No module named 'mrcal'" in run.stderr:
+        if os.environ.get("CAMVAL_REQUIRE_MRCAL"):
+            pytest.fail("CAMVAL_REQUIRE_MRCAL is set but mrcal is not installed")
         pytest.skip("mrcal is not installed for the system python")
     assert run.returncode == 0, run.stderr
     theirs = np.array(json.loads(run.stdout))
