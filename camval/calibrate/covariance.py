@@ -12,6 +12,7 @@ functions (first order) for the comparisons' spreads.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 
@@ -24,6 +25,7 @@ from camval.calibrate.uncertainty import (
 from camval.detect.checkerboard import Detection
 
 __all__ = [
+    "CalibrationPoints",
     "calibration_covariance",
     "calibration_points",
     "covariance_root",
@@ -100,10 +102,29 @@ def spread_after_refit(G: np.ndarray, J_refit: np.ndarray) -> np.ndarray:
     return G - J_refit @ np.linalg.lstsq(J_refit, G, rcond=None)[0]
 
 
+class CalibrationPoints(NamedTuple):
+    """The corners a calibration used, one array a pose, in its order.
+
+    Attributes
+    ----------
+    corners_mm : list of ndarray of shape (N_v, 3)
+        Board corners, mm; bowed by the solve's board warp where it has one.
+    corners_px : list of ndarray of shape (N_v, 2)
+        Their detected pixels.
+    warp_basis : list of ndarray of shape (N_v, 2) or None
+        The warp's shapes at those corners (:func:`~camval.calibrate.torch_solver.board_warp_basis`);
+        None for a flat board.
+    """
+
+    corners_mm: list[np.ndarray]
+    corners_px: list[np.ndarray]
+    warp_basis: list[np.ndarray] | None
+
+
 def calibration_points(
     result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
-) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Return the board corners (mm) and their detected pixels of every view a calibration used.
+) -> CalibrationPoints:
+    """Return the board corners and detected pixels of every view a calibration used.
 
     Parameters
     ----------
@@ -113,17 +134,15 @@ def calibration_points(
         corners a robust calibration dropped (``ViewResult.dropped_corners``) are
         left out, as in the solve.
     corners_mm : ndarray of shape (N, 3)
-
-    Returns
-    -------
-    corners_mm, corners_px : lists of V ndarrays of shapes (N_v, 3) and (N_v, 2)
-        One pair per pose of ``result``, in its order.
+        The flat board's corners.
 
     Raises
     ------
     CalibrationError
         The detections do not match the result's views.
     """
+    from camval.calibrate.torch_solver import board_warp_basis, warped_board_mm
+
     if len(detections) != len(result.views):
         raise CalibrationError(
             f"{len(detections)} detections for a calibration of {len(result.views)} views"
@@ -133,9 +152,15 @@ def calibration_points(
         raise CalibrationError(
             f"{len(used)} detections were used but the calibration has {len(result.rvecs)} poses"
         )
-    obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
-    img = [np.asarray(d.corners_px, dtype=np.float64) for d in used]
-    return obj, img
+    board = warped_board_mm(corners_mm, result.board_warp_mm)
+    basis = None
+    if result.board_warp_mm is not None:
+        basis = [board_warp_basis(corners_mm)[d.ids] for d in used]
+    return CalibrationPoints(
+        [np.ascontiguousarray(board[d.ids], dtype=np.float64) for d in used],
+        [np.asarray(d.corners_px, dtype=np.float64) for d in used],
+        basis,
+    )
 
 
 def calibration_covariance(
@@ -149,13 +174,15 @@ def calibration_covariance(
 
     :func:`~camval.calibrate.uncertainty.parameter_covariance` over the corners
     :func:`calibration_points` gives, with the terms the solve held at zero
-    (``result.held_zero``); ``fix_aspect`` says it held ``fx / fy``.
+    (``result.held_zero``); ``fix_aspect`` says it held ``fx / fy``. A solve that
+    bowed the board (``result.board_warp_mm``) is taken at its bowed corners,
+    with the warp's two terms among the parameters.
     """
-    obj, img = calibration_points(result, detections, corners_mm)
+    pts = calibration_points(result, detections, corners_mm)
     return parameter_covariance(
         result.camera_model,
-        obj,
-        img,
+        pts.corners_mm,
+        pts.corners_px,
         result.K,
         result.dist,
         result.rvecs,
@@ -163,6 +190,7 @@ def calibration_covariance(
         result.xi,
         fix_aspect=fix_aspect,
         held_zero=result.held_zero,
+        warp_basis=pts.warp_basis,
     )
 
 

@@ -241,6 +241,8 @@ def cross_validate(
     device: str = "cpu",
     seed: int = 0,
     corner_errors: Literal["independent"] | CornerErrorModel = "independent",
+    board_deformation: bool = False,
+    reject_outliers: bool = False,
 ) -> CrossValidation:
     """Calibrate two seeded halves of the views, compare their models, and judge the difference.
 
@@ -250,6 +252,9 @@ def cross_validate(
         As in :func:`camval.calibrate.robust.calibrate_robust`.
     seed : int
         Seed of the split.
+    board_deformation, reject_outliers : bool
+        Each half solved as :func:`~camval.calibrate.robust.calibrate_robust` does
+        with them (the warp's terms then in each half's covariance).
     corner_errors : "independent" or CornerErrorModel
         The corner errors the prediction assumes: independent, of the σ each
         half's residuals give (:func:`~camval.calibrate.covariance.intrinsic_covariance`),
@@ -265,7 +270,13 @@ def cross_validate(
         neither ``"independent"`` nor a model.
     """
     used = _checked_views(detections, camera_model, corner_errors)
-    how = {"camera_model": camera_model, "solver": solver, "device": device}
+    how = {
+        "camera_model": camera_model,
+        "solver": solver,
+        "device": device,
+        "board_deformation": board_deformation,
+        "reject_outliers": reject_outliers,
+    }
     halves = _calibrate_halves(detections, used, corners_mm, image_size, seed=seed, **how)
     w, h = image_size
     u, v = np.meshgrid(np.linspace(0, w - 1, GRID[0]), np.linspace(0, h - 1, GRID[1]))
@@ -334,6 +345,8 @@ def _calibrate_halves(
     solver: str,
     device: str,
     seed: int,
+    board_deformation: bool = False,
+    reject_outliers: bool = False,
 ) -> list[tuple[CalibrationResult, list[Detection], list[str]]]:
     """Split the usable views into two seeded halves and calibrate each (robustly).
 
@@ -360,7 +373,14 @@ def _calibrate_halves(
             for d in detections
         ]
         fit = calibrate_robust(
-            dets, corners_mm, image_size, camera_model=camera_model, solver=solver, device=device
+            dets,
+            corners_mm,
+            image_size,
+            camera_model=camera_model,
+            solver=solver,
+            device=device,
+            board_deformation=board_deformation,
+            reject_outliers=reject_outliers,
         )
         names = [d.image for d, v in zip(dets, fit.views, strict=True) if v.rms_px is not None]
         halves.append((fit, dets, names))
@@ -414,13 +434,25 @@ def _field_joint_covariance(
     """Covariance (2 P, 2 P) of both halves' intrinsics under a corner error model."""
     maps, positions = [], []
     for fit, dets, _ in halves:
-        obj, img = calibration_points(fit, dets, corners_mm)
+        obj, img, basis = calibration_points(fit, dets, corners_mm)
         views = reduced_views(
-            fit.camera_model, obj, img, fit.K, fit.dist, fit.rvecs, fit.tvecs, fit.xi
+            fit.camera_model,
+            obj,
+            img,
+            fit.K,
+            fit.dist,
+            fit.rvecs,
+            fit.tvecs,
+            fit.xi,
+            None,
+            None,
+            basis,
         )
         S_inv = scaled_inverse(np.concatenate([v.triangle for v in views]))
-        # (P, 2 M): intrinsic shift per corner error, rows of J̃ alternate u, v
-        maps.append(S_inv @ np.concatenate([v.intrinsics for v in views]).T)
+        # (P, 2 M): intrinsic shift per corner error, rows of J̃ alternate u, v (a
+        # bowed board's warp terms, after the intrinsics, left out)
+        shift = S_inv @ np.concatenate([v.intrinsics for v in views]).T
+        maps.append(shift[: len(intrinsic_vector(fit))])
         positions += img
     C = errors.covariance(positions)
     joint = 0.0

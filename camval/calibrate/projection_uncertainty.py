@@ -37,7 +37,6 @@ import numpy as np
 from camval.calibrate.covariance import calibration_covariance
 from camval.calibrate.opencv import CalibrationError, CalibrationResult, project_points
 from camval.calibrate.uncertainty import (
-    ParameterCovariance,
     intrinsic_names_for,
     view_jacobian,
 )
@@ -336,9 +335,7 @@ def projection_uncertainty(
     ------
     CalibrationError
         A grid under 2 x 2, a distance not positive and finite, detections that
-        do not match the result's views, no more residuals than parameters, or a
-        solve that warped the board (``board_deformation``: its covariance is not
-        modelled).
+        do not match the result's views, or no more residuals than parameters.
     """
     cols, rows = grid
     if cols < 2 or rows < 2:
@@ -347,7 +344,7 @@ def projection_uncertainty(
         raise CalibrationError(
             f"distance_mm must be positive and finite (or None), got {distance_mm}"
         )
-    cov = _calibration_covariance(result, detections, corners_mm, fix_aspect)
+    cov = calibration_covariance(result, detections, corners_mm, fix_aspect=fix_aspect)
     w, h = result.image_size
     u = np.linspace(0.0, w - 1.0, cols)
     v = np.linspace(0.0, h - 1.0, rows)
@@ -364,6 +361,10 @@ def projection_uncertainty(
         result.xi,
         distance_mm=distance_mm,
     )
+    # a solve that bowed the board has the warp's terms after the intrinsics: they
+    # move no fixed point's projection, only through their correlations
+    n_int = len(cov.intrinsic_names)
+    J = np.insert(J, [n_int] * (len(cov.names) - n_int), 0.0, axis=2)
     worst, rms = _sigmas(J, cov.covariance)
     n = cols * rows
     return ProjectionUncertainty(
@@ -380,28 +381,13 @@ def projection_uncertainty(
     )
 
 
-def _calibration_covariance(
-    result: CalibrationResult,
-    detections: list[Detection],
-    corners_mm: np.ndarray,
-    fix_aspect: bool,
-) -> ParameterCovariance:
-    """Return the covariance of the result's intrinsics and poses (the corners its solve used)."""
-    if result.board_warp_mm is not None:
-        raise CalibrationError(
-            "the projection uncertainty of a solve with a warped board is not computed: "
-            "the covariance holds the board flat"
-        )
-    return calibration_covariance(result, detections, corners_mm, fix_aspect=fix_aspect)
-
-
 def uncertainty_or_none(
     result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
 ) -> ProjectionUncertainty | None:
     """:func:`projection_uncertainty` at infinity, or None where it cannot be had.
 
     None where it raises a :class:`~camval.calibrate.results.CalibrationError`
-    (no more residuals than parameters, a warped board).
+    (no more residuals than parameters).
     """
     try:
         return projection_uncertainty(result, detections, corners_mm)

@@ -28,6 +28,7 @@ import numpy as np
 from camval.calibrate.results import _INTRINSIC_NAMES, CalibrationError
 
 __all__ = [
+    "WARP_NAMES",
     "ParameterCovariance",
     "ReducedView",
     "ViewJacobian",
@@ -38,6 +39,9 @@ __all__ = [
     "scaled_inverse",
     "view_jacobian",
 ]
+
+WARP_NAMES = ("warp_x_mm", "warp_y_mm")
+"""The board warp's terms in a covariance (mrcal's ``calobject_warp``, mm)."""
 
 _FISHEYE_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "k3", "k4")
 _OMNIDIR_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "xi")
@@ -223,17 +227,28 @@ def reduced_views(
     xi: float | None = None,
     aspect: np.ndarray | None = None,
     held: np.ndarray | None = None,
+    warp_basis: list[np.ndarray] | None = None,
 ) -> list[ReducedView]:
     """Every view's :class:`ReducedView`, in the free intrinsics (``aspect`` maps them).
 
     ``held`` (P,) bool marks intrinsics the solve held: their columns are zero, so
-    they get no variance.
+    they get no variance. ``warp_basis`` (one (N_v, 2) array a view, the shapes
+    of a board warp at its corners, :func:`~camval.calibrate.torch_solver.board_warp_basis`)
+    adds the warp's two terms (mm) after the intrinsics: a corner moved along the
+    board's normal moves its pixel as the view's translation along that normal
+    does, so their columns come from OpenCV's derivative in ``tvec``.
     """
     out = []
     for k in range(len(corners_mm)):
         jv = view_jacobian(camera_model, corners_mm[k], K, dist, rvecs[k], tvecs[k], xi)
         intr = jv.intrinsics if held is None else np.where(held, 0.0, jv.intrinsics)
         intr = intr if aspect is None else intr @ aspect
+        if warp_basis is not None:
+            import cv2
+
+            normal = cv2.Rodrigues(np.asarray(rvecs[k], dtype=np.float64).reshape(3))[0][:, 2]
+            along = jv.pose[:, 3:] @ normal  # (2 N,): pixel motion per mm along the normal
+            intr = np.concatenate([intr, along[:, None] * np.repeat(warp_basis[k], 2, axis=0)], 1)
         out.append(_reduce_view(intr, jv.pose, (jv.px - corners_px[k]).ravel()))
     return out
 
@@ -245,9 +260,10 @@ class ParameterCovariance:
     Attributes
     ----------
     names : tuple of str
-        The intrinsics, in the covariance's first rows and columns.
+        The intrinsics, then the board warp's terms where it was solved
+        (:data:`WARP_NAMES`): the covariance's first rows and columns.
     covariance : ndarray of shape (P + 6 V, P + 6 V)
-        Intrinsics, then each view's ``rvec``, ``tvec`` (rad, mm).
+        Those, then each view's ``rvec``, ``tvec`` (rad, mm).
     sigma_px : float
         The corner noise per axis estimated from the residuals, px:
         ``sqrt(SSR / (2 N - n))``.
@@ -264,15 +280,28 @@ class ParameterCovariance:
     parameters: int
 
     @property
+    def intrinsic_names(self) -> tuple[str, ...]:
+        """The intrinsics' names (the board warp's left out)."""
+        return tuple(n for n in self.names if n not in WARP_NAMES)
+
+    @property
     def intrinsic_covariance(self) -> np.ndarray:
         """The intrinsics' block, shape (P, P)."""
-        p = len(self.names)
+        p = len(self.intrinsic_names)
         return self.covariance[:p, :p]
 
     def std(self) -> dict[str, float]:
         """Return each intrinsic's standard deviation, by name (``CalibrationResult.std``)."""
         sd = np.sqrt(np.clip(np.diag(self.intrinsic_covariance), 0.0, None))
-        return {n: float(s) for n, s in zip(self.names, sd, strict=True)}
+        return {n: float(s) for n, s in zip(self.intrinsic_names, sd, strict=True)}
+
+    def warp_std_mm(self) -> tuple[float, float] | None:
+        """Return the board warp's two standard deviations, mm (None where not solved)."""
+        if WARP_NAMES[0] not in self.names:
+            return None
+        p = len(self.intrinsic_names)
+        sd = np.sqrt(np.clip(np.diag(self.covariance)[p : p + 2], 0.0, None))
+        return float(sd[0]), float(sd[1])
 
     def pose_std(self) -> np.ndarray:
         """Return each view's ``rvec`` (rad) and ``tvec`` (mm) standard deviations, (V, 6)."""
@@ -292,13 +321,16 @@ def parameter_covariance(
     *,
     fix_aspect: bool = False,
     held_zero: tuple[str, ...] = (),
+    warp_basis: list[np.ndarray] | None = None,
 ) -> ParameterCovariance:
     """``σ² (JᵀJ)⁻¹`` of a calibration's intrinsics and poses, σ² from its residuals.
 
     Parameters are those of :func:`reprojection_jacobian`; ``fix_aspect`` says
     the solve held ``fx / fy`` (one focal parameter, whose variance both carry),
     ``held_zero`` the distortion terms it held at zero (no variance, not counted
-    as free).
+    as free). With ``warp_basis`` (a solve that bowed the board, ``corners_mm``
+    the bowed corners; see :func:`reduced_views`) the warp's two terms follow
+    the intrinsics, named ``warp_x_mm`` and ``warp_y_mm``.
     The poses are eliminated view by view (the Schur complement of the normal
     matrix, :class:`ReducedView`), and the intrinsics' block is inverted by
     :func:`scaled_inverse`; the pose blocks follow from it.
@@ -309,9 +341,15 @@ def parameter_covariance(
         No more residuals than free parameters.
     """
     names = intrinsic_names_for(camera_model, len(np.ravel(dist)))
+    if fix_aspect and warp_basis is not None:
+        raise CalibrationError("no solve holds fx / fy and bows the board")
     T = _aspect_map(len(names), float(K[0, 0]), float(K[1, 1])) if fix_aspect else None
     held = np.isin(names, held_zero)
-    views = reduced_views(camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, T, held)
+    views = reduced_views(
+        camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, T, held, warp_basis
+    )
+    if warp_basis is not None:
+        names = (*names, *WARP_NAMES)
     m = sum(len(v.residuals) for v in views)
     n = views[0].triangle.shape[1] - int(held.sum()) + 6 * len(views)
     if m <= n:

@@ -119,7 +119,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     if args.cross_validate:
         from camval.calibrate.crossval import cross_validate
 
-        cv = cross_validate(detections, target.corners_mm, size, seed=args.seed, **how)
+        cv = cross_validate(detections, target.corners_mm, size, seed=args.seed, **how, **options)
         extra["cross_validation"] = cv.as_dict()
     uncertainty = uncertainty_or_none(result, detections, target.corners_mm)
     if uncertainty is not None:

@@ -6,15 +6,19 @@ import functools
 import json
 import os
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from camval.calibrate.covariance import calibration_covariance
 from camval.calibrate.opencv import CalibrationError
+from camval.calibrate.projection_uncertainty import projection_uncertainty
 from camval.calibrate.robust import calibrate_once, calibrate_robust, corner_residuals_px
 from camval.calibrate.torch_solver import board_warp_basis, calibrate_torch, warped_board_mm
+from camval.calibrate.uncertainty import WARP_NAMES
 from camval.cli import main
 from camval.detect.checkerboard import Detection
 from camval.targets.definitions import load_target
@@ -131,6 +135,30 @@ def test_residuals_and_json_carry_the_warp():
     assert "board_deformation" not in fits()["warped_flat_model"].as_dict()
 
 
+def test_covariance_of_a_bowed_solve_is_the_torch_solvers():
+    """The OpenCV-Jacobian covariance with the warp's terms (camval.calibrate.covariance)
+    against the torch solver's own, from autograd: two codes, one covariance."""
+    r = fits()["warped"]
+    cov = calibration_covariance(r, warped_set(WARP_MM), BOARD.corners_mm)
+    assert cov.names[-2:] == WARP_NAMES and cov.intrinsic_names == tuple(r.std)
+    assert cov.warp_std_mm() == pytest.approx(r.board_warp_std_mm, rel=2e-3)
+    for name, sd in cov.std().items():
+        assert sd == pytest.approx(r.std[name], rel=2e-3), name
+    # per unit of noise, the warp's two terms widen fx: they trade off with it
+    flat = calibration_covariance(
+        replace(r, board_warp_mm=None), warped_set(WARP_MM), BOARD.corners_mm
+    )
+    assert flat.warp_std_mm() is None
+    assert flat.std()["fx"] / flat.sigma_px < cov.std()["fx"] / cov.sigma_px
+
+
+def test_projection_uncertainty_of_a_bowed_solve_counts_the_warp():
+    r = fits()["warped"]
+    dets = warped_set(WARP_MM)
+    bowed = projection_uncertainty(r, dets, BOARD.corners_mm)
+    assert bowed.centre_px is not None and bowed.centre_px > 0
+
+
 def test_opencv_solver_refuses_board_deformation():
     dets = warped_set(None)
     with pytest.raises(CalibrationError, match="torch solver"):
@@ -171,3 +199,20 @@ def test_warp_sigma_describes_its_scatter():
         ]
     rms = float(np.sqrt(np.mean(np.square(z))))
     assert 0.5 < rms < 1.55, (rms, z)
+
+
+def test_cross_validation_with_the_warp_solved_agrees_with_its_prediction():
+    """A bowed board's halves: solved with the warp they differ as their covariances
+    (with the warp's terms) predict; held flat, the misfit shows (four seeded sets)."""
+    from camval.calibrate.crossval import cross_validate
+
+    verdicts = {True: [], False: []}
+    for seed in range(4):
+        dets = warped_set(WARP_MM, seed=seed, n=16)
+        for bowed in (True, False):
+            cv = cross_validate(
+                dets, BOARD.corners_mm, SIZE, solver="torch", board_deformation=bowed, seed=seed
+            )
+            verdicts[bowed].append(cv.verdict)
+    assert verdicts[True] == ["pass"] * 4, verdicts
+    assert verdicts[False].count("fail") >= 2, verdicts

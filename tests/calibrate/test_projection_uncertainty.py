@@ -8,7 +8,6 @@ that projection over calibrations of fresh noise draws of the same views.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import json
 import math
@@ -406,11 +405,6 @@ def test_refuses_bad_arguments():
         projection_uncertainty(r, dets, BOARD.corners_mm, grid=(1, 5))
     with pytest.raises(CalibrationError, match="views"):
         projection_uncertainty(r, dets[:-1], BOARD.corners_mm)
-    # a warped board's solve: its covariance would hold the board flat
-    warped = dataclasses.replace(r, board_warp_mm=(0.1, -0.05))
-    with pytest.raises(CalibrationError, match="warped board"):
-        projection_uncertainty(warped, dets, BOARD.corners_mm)
-    assert uncertainty_data(warped, dets, BOARD.corners_mm) == {}
     assert uncertainty_data(r, dets, BOARD.corners_mm) == {
         "uncertainty": projection_uncertainty(r, dets, BOARD.corners_mm).as_dict()
     }

@@ -104,8 +104,15 @@ def test_telephoto_says_what_its_views_cannot_resolve():
         assert f"σ {c.noise_sigma:.3g} px" in c.detail
     # the mapping's spread at the corner is at least the focal length's share of it
     assert by["distortion_mapping_max"].noise_sigma >= 0.9 * fx_sigma_px * corner_px / f_px
-    # and the value itself is within what the noise allows, not far inside it
-    assert by["distortion_mapping_rms"].value > 0.3 * by["distortion_mapping_rms"].noise_sigma
+    # and the σ is what these views and this noise give, not overstated: the view
+    # design's prediction for the same poses (its own Jacobian, at the camera that
+    # holds the lens), scaled from its assumed corner noise to the residuals' (per axis)
+    plan = r.settings["view_plan"]
+    noise_px = r.settings["calibration"]["rms_px"] / math.sqrt(2)
+    for p in plan["predicted"]:
+        if p["name"] in ("focal_length_fx", "distortion_mapping_rms", "projection_difference_rms"):
+            expected = p["sigma"] * noise_px / plan["corner_noise_px"]
+            assert by[p["name"]].noise_sigma == pytest.approx(expected, rel=0.15), p["name"]
 
 
 @pytest.mark.slow
