@@ -231,12 +231,15 @@ def make_report(out: Path, numbers: dict, lens: str = "dgauss.50mm") -> None:
             file=sys.stderr,
         )
         return
-    args: list[str] = []  # validate's defaults: 15 views of 1280 x 960 at 16 spp
+    from camval.verdicts import EXIT_CODES
+
+    args: list[str] = []  # validate's defaults: designed views of 1280 x 960 at 16 spp
     with tempfile.TemporaryDirectory() as tmp:
         rep = Path(tmp) / "rep"
         cmd = [sys.executable, "-m", "camval", "validate", lens, *args, "-o", "rep"]
         run = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=tmp)
-        if run.returncode not in (0, 1):
+        # a verdict's exit code (pass, fail, inconclusive) is a report; others are errors
+        if run.returncode not in EXIT_CODES.values():
             raise SystemExit(f"camval validate failed:\n{run.stderr}")
         doc = json.loads((rep / "report.json").read_text())
         shot = Path(tmp) / "shot.png"
@@ -265,11 +268,18 @@ def make_report(out: Path, numbers: dict, lens: str = "dgauss.50mm") -> None:
     numbers["report"] = {
         "command": "camval validate " + " ".join([lens, *args]),
         "exit_code": run.returncode,
+        "verdict": doc["verdict"],
         "comparisons": len(comparisons),
-        "failed": {
-            c["name"]: {"value": round(c["value"], 4), "tolerance": round(c["tolerance"], 4)}
+        # every comparison that did not pass, with its verdict and σ
+        "not_passed": {
+            c["name"]: {
+                "verdict": c["verdict"],
+                "value": round(c["value"], 4),
+                "sigma": None if c["sigma"] is None else round(c["sigma"], 4),
+                "tolerance": round(c["tolerance"], 4),
+            }
             for c in comparisons
-            if not c["passed"]
+            if c["verdict"] != "pass"
         },
     }
 
