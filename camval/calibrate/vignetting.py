@@ -101,6 +101,9 @@ class VignettingResult:
     profile_radius_px, profile_falloff : tuple of float
         The measured radial profile: median radius and mean signal (flare removed,
         over its extrapolation to the centre) of each annulus about the centre.
+    profile_sigma : tuple of float
+        The noise's σ of each ``profile_falloff`` value (its pixels' scatter, the
+        centre's included).
     channels : dict of str to VignettingResult
         Per colour channel for a Bayer mosaic (empty otherwise).
     note : str
@@ -116,6 +119,7 @@ class VignettingResult:
     profile_falloff: tuple[float, ...] = ()
     channels: dict[str, VignettingResult] = field(default_factory=dict)
     note: str = ""
+    profile_sigma: tuple[float, ...] = ()
 
     def measured_falloff(self, radius_px: np.ndarray) -> np.ndarray:
         """Interpolate the measured profile at radii in pixels (NaN beyond the measured range)."""
@@ -126,6 +130,15 @@ class VignettingResult:
         pr = np.r_[0.0, self.profile_radius_px]
         pf = np.r_[1.0, self.profile_falloff]
         return np.where((r >= 0) & (r <= pr[-1]), np.interp(r, pr, pf), np.nan)
+
+    def measured_falloff_sigma(self, radius_px: np.ndarray) -> np.ndarray:
+        """Interpolate the profile's noise σ at radii in pixels (0 at the centre, NaN beyond)."""
+        r = np.asarray(radius_px, dtype=float)
+        if not self.profile_sigma:
+            return np.full(r.shape, np.nan)
+        pr = np.r_[0.0, self.profile_radius_px]
+        ps = np.r_[0.0, self.profile_sigma]
+        return np.where((r >= 0) & (r <= pr[-1]), np.interp(r, pr, ps), np.nan)
 
     def falloff(self, radius_px: np.ndarray) -> np.ndarray:
         """``V(r)`` at radii in pixels."""
@@ -147,6 +160,7 @@ class VignettingResult:
             "profile": {
                 "radius_px": list(self.profile_radius_px),
                 "falloff": list(self.profile_falloff),
+                "sigma": list(self.profile_sigma),
             },
             "samples": [
                 {"radius_px": float(r), "falloff": float(f)}
@@ -213,7 +227,7 @@ def _fit_plane(
     )
     a, cx, cy, k1, k2, k3 = sol.x
     rms = float(np.sqrt(np.mean(resid(sol.x) ** 2)) * a0 / a)
-    pr, pf = _radial_profile(signal - f0, valid, step, offset, (cx, cy), norm)
+    pr, pf, ps = _radial_profile(signal - f0, valid, step, offset, (cx, cy), norm)
     return VignettingResult(
         (float(cx), float(cy)),
         (float(k1), float(k2), float(k3)),
@@ -223,6 +237,7 @@ def _fit_plane(
         rms,
         tuple(pr),
         tuple(pf),
+        profile_sigma=tuple(ps),
         note=note,
     )
 
@@ -236,8 +251,8 @@ def _radial_profile(
     norm_px: float,
     width_px: float = 4.0,
     min_pixels: int = 2000,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Mean signal in annuli about the centre, over its value at the centre.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean signal in annuli about the centre, over its value at the centre, and its σ.
 
     Annuli are ``width_px`` wide, merged outward until each holds ``min_pixels``.
     The mean, not the median: a rendered flat field's per-pixel noise (a few
@@ -247,6 +262,12 @@ def _radial_profile(
     The centre value comes from a fit quadratic in r² to the annuli within 30 % of
     ``norm_px``, weighted by their pixel counts (the innermost annuli hold too few
     pixels to stand alone).
+
+    The σ of each normalised value is the noise's: each annulus mean's standard
+    error (the scatter of its pixels over the root of their count, pixel noise
+    being independent from pixel to pixel), carried with the centre's through the
+    ratio (the centre is a linear combination of the inner annuli, so its error
+    and theirs are correlated and counted so).
     """
     h, w = signal.shape
     ys = np.arange(h)[:, None] * step + offset[0]
@@ -257,7 +278,7 @@ def _radial_profile(
     order = np.argsort(idx, kind="stable")
     idx, r, v = idx[order], r[order], v[order]
     ends = np.r_[np.flatnonzero(np.diff(idx) > 0) + 1, len(idx)]
-    rad, val, n = [], [], []
+    rad, val, n, se = [], [], [], []
     a = 0
     for b in ends:
         # thin annuli, merged outward until each holds enough pixels for a mean
@@ -266,17 +287,25 @@ def _radial_profile(
             rad.append(float(np.median(r[a:b])))
             val.append(float(np.mean(v[a:b])))
             n.append(b - a)
+            se.append(float(np.std(v[a:b], ddof=1) / math.sqrt(b - a)))
             a = b
-    rad_a, val_a, n_a = np.array(rad), np.array(val), np.array(n, dtype=float)
+    rad_a, val_a, n_a, se_a = np.array(rad), np.array(val), np.array(n, float), np.array(se)
     inner = rad_a <= 0.3 * norm_px
     if inner.sum() < 4:
-        return np.array([]), np.array([])
-    # quadratic in r², each annulus weighted by its pixel count (1 / its noise)
-    coef = np.polyfit(rad_a[inner] ** 2, val_a[inner], 2, w=np.sqrt(n_a[inner]))
-    centre = float(np.polyval(coef, 0.0))
+        return np.array([]), np.array([]), np.array([])
+    # quadratic in r², each annulus weighted by its pixel count (1 / its noise):
+    # the centre is c · val over the inner annuli
+    X = np.vander(rad_a[inner] ** 2, 3)
+    wx = X * n_a[inner, None]
+    c = np.zeros(len(rad_a))
+    c[inner] = (np.linalg.solve(X.T @ wx, wx.T))[-1]
+    centre = float(c @ val_a)
     if not centre > 0:
-        return np.array([]), np.array([])
-    return rad_a, val_a / centre
+        return np.array([]), np.array([]), np.array([])
+    p = val_a / centre
+    var_c = float(np.sum((c * se_a) ** 2))
+    var_p = (se_a**2 + p**2 * var_c - 2 * p * c * se_a**2) / centre**2
+    return rad_a, p, np.sqrt(np.clip(var_p, 0.0, None))
 
 
 def fit_vignetting(
@@ -350,5 +379,6 @@ def fit_vignetting(
         g.profile_radius_px,
         g.profile_falloff,
         channels,
+        profile_sigma=g.profile_sigma,
         note=f"Bayer mosaic: green channel shown; {g.note}",
     )

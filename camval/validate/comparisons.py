@@ -10,7 +10,7 @@ relative illumination, and a calibration's reprojection error with its budget.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -337,6 +337,9 @@ def falloff_comparison(
     The measured falloff is the flat field's radial profile about the fitted centre
     (:class:`camval.calibrate.vignetting.VignettingResult`); the r⁶ polynomial's
     departure from it is reported alongside (a correction format, not the lens).
+    The comparison's σ is the profile's noise where the difference is largest
+    (``measured_falloff_sigma``: the flat field's pixel scatter, a render's
+    sampling noise or a capture's photon noise).
     ``real_lens``: the flat field is a real lens's, so where the lens file's clear
     apertures are estimates the traced falloff carries their σ
     (:func:`camval.trace.analysis.aperture_sigma`); a render through the file itself
@@ -367,20 +370,23 @@ def falloff_comparison(
             else f"flare {fall.flare_offset:.3g}"
         )
     )
-    sigma = None
+    worst = int(np.argmax(np.nan_to_num(diff, nan=-1.0)))
+    # the profile's own noise (the flat field's pixels) where the difference is largest
+    noise = float(fall.measured_falloff_sigma(radii_px)[worst])
+    if math.isfinite(noise):
+        detail += f"; the profile's noise σ {noise:.2g}"
+    apertures = 0.0
     if real_lens and system.prescription.semi_diameter_rel_sigma > 0:
-        spread = aperture_sigma(
-            system,
-            heights=15,
-            max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
-            samples=128,
-            seed=seed,
-            nominal=ri.relative_illumination,
-        )
-        sigma = float(spread[int(np.argmax(np.nan_to_num(diff, nan=-1.0)))])
-        detail += f"; the lens file's clear apertures are estimates: σ {sigma:.3g}"
-    comp = judged(
-        "falloff_vs_relative_illumination", fdiff, tol["falloff_max_abs"], sigma, "", detail
+        apertures = _estimated_apertures_sigma(system, sensor, radii_px, ri, seed)[worst]
+        detail += f"; the lens file's clear apertures are estimates: σ {apertures:.3g}"
+    known = math.isfinite(noise) or apertures > 0
+    sigma = math.hypot(noise if math.isfinite(noise) else 0.0, apertures) if known else None
+    comp = _with_flats_needed(
+        judged(
+            "falloff_vs_relative_illumination", fdiff, tol["falloff_max_abs"], sigma, "", detail
+        ),
+        noise,
+        apertures,
     )
     data = {
         "radius_px": radii_px.tolist(),
@@ -391,6 +397,45 @@ def falloff_comparison(
         "cos4": ri.cos4.tolist(),
     }
     return comp, data
+
+
+def _estimated_apertures_sigma(
+    system: OpticalSystem, sensor: SensorModel, radii_px: np.ndarray, ri: Any, seed: int
+) -> np.ndarray:
+    """σ of the traced falloff at ``radii_px`` from the lens file's estimated clear apertures.
+
+    :func:`camval.trace.analysis.aperture_sigma` at the comparison's heights, reusing
+    the nominal relative illumination ``ri`` already traced.
+    """
+    return aperture_sigma(
+        system,
+        heights=len(radii_px),
+        max_height_mm=float(radii_px[-1]) * sensor.pixel_pitch_mm,
+        samples=128,
+        seed=seed,
+        nominal=ri.relative_illumination,
+    )
+
+
+def _with_flats_needed(c: Comparison, noise: float, apertures: float) -> Comparison:
+    """Add to a falloff the profile's noise leaves unresolved how much more light would resolve it.
+
+    The profile's σ falls as one over the root of the flat fields averaged (or of a
+    render's samples per pixel): ``(3 σ_noise / tolerance)²`` of them. Where the
+    rest of the σ (estimated apertures, ``apertures``) alone is at or over a
+    third of the tolerance, averaging cannot resolve it and nothing is added.
+    """
+    third = c.tolerance / 3
+    if c.verdict != "inconclusive" or not math.isfinite(noise) or noise <= third:
+        return c
+    if apertures >= third:
+        return c
+    factor = math.ceil(noise**2 / (third**2 - apertures**2))
+    hint = (
+        f"about {factor} flat fields like this one averaged (or {factor}x a render's "
+        "samples per pixel) would resolve it (σ falls as 1/√light)"
+    )
+    return replace(c, detail=f"{c.detail}; {hint}")
 
 
 def residual_vectors(

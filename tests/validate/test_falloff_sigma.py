@@ -42,6 +42,9 @@ class _Falloff:
     def falloff(self, r):
         return self.measured_falloff(r)
 
+    def measured_falloff_sigma(self, r):
+        return np.zeros_like(np.asarray(r, float))  # a noiseless profile
+
 
 def test_estimated_apertures_make_a_wide_open_difference_inconclusive():
     system = optical_system(load_lens("canon.ef50mm.f1.8"), f_number=1.8)
@@ -58,5 +61,5 @@ def test_estimated_apertures_make_a_wide_open_difference_inconclusive():
     assert "estimates" in real.detail
     # the same difference from a render through the file itself (no estimate): a failure
     render, _ = falloff_comparison(system, _Truth(radii), SENSOR, fall, tol, 0)
-    assert render.sigma is None and render.verdict == "fail"
+    assert render.sigma == 0.0 and render.verdict == "fail"
     assert abs(real.value - render.value) < 1e-12

@@ -167,6 +167,11 @@ def test_report_files_of_a_small_run(tmp_path):
     ]
     assert unresolved
     for c in unresolved:
+        if c["name"] == "falloff_vs_relative_illumination":
+            # the flat field's noise: more light, not more views, resolves it
+            factor = math.ceil((3 * c["sigma"] / c["tolerance"]) ** 2)
+            assert f"about {factor} flat fields like this one averaged" in c["detail"], c
+            continue
         needed = math.ceil(views * (3 * c["sigma"] / c["tolerance"]) ** 2)
         assert f"about {needed} views of this design would resolve it" in c["detail"], c
     for c in report["comparisons"]:
