@@ -27,6 +27,7 @@ from camval.scale import (
     run_catalog,
 )
 from camval.scale import runner as runner_mod
+from camval.verdicts import EXIT_CODES
 
 SCHEMA = Path(__file__).resolve().parents[2] / "camval" / "report" / "schema.json"
 
@@ -34,6 +35,8 @@ SCHEMA = Path(__file__).resolve().parents[2] / "camval" / "report" / "schema.jso
 # at this size (the test suite turns warnings into errors in this process only,
 # which would make serial and cluster entries differ)
 LENSES = ["achromat.100mm", "telephoto.250mm", "singlet.bk7"]
+# the exit codes of a verdict; a bad lens or an internal error has others
+VERDICT_CODES = set(EXIT_CODES.values())
 TINY = {"size": (320, 240), "pixel_um": 80.0, "poses": 6, "spp": 4}
 TINY_ARGS = ["--size", "320x240", "--pixel-um", "80", "--poses", "6", "--spp", "4"]
 
@@ -93,7 +96,8 @@ def test_serial_report_and_a_bad_lens_fails_alone(catalog):
     assert [e["label"] for e in run.entries] == [*LENSES, "bad.toml"]
     good, bad = run.entries[:3], run.entries[3]
     for e in good:
-        assert e["exit_code"] in (0, 1) and "error" not in e
+        # a verdict (pass, fail or inconclusive), not an error
+        assert e["exit_code"] in VERDICT_CODES and "error" not in e
         assert len(e["comparisons"]) >= 8 and e["input_hash"] == e["input_hash"].lower()
     assert bad["exit_code"] == 2 and not bad["passed"]
     assert "at least two surfaces" in bad["error"]["message"]
@@ -203,7 +207,7 @@ def test_a_killed_worker_loses_nothing(catalog, tmp_path):
     assert _differences(_strip(run.entries), _strip(serial.entries[:3])) == []
     # the killed worker's task was run again, by another process, to the same entry
     entry = run.entries[LENSES.index(lens)]
-    assert entry["exit_code"] in (0, 1) and entry["run"]["pid"] not in (pid, os.getpid())
+    assert entry["exit_code"] in VERDICT_CODES and entry["run"]["pid"] not in (pid, os.getpid())
 
 
 def test_one_bad_lens_alone_is_an_error_as_before(tmp_path, capsys):
