@@ -201,6 +201,7 @@ def test_warp_sigma_describes_its_scatter():
     assert 0.5 < rms < 1.55, (rms, z)
 
 
+@pytest.mark.slow
 def test_cross_validation_with_the_warp_solved_agrees_with_its_prediction():
     """A bowed board's halves: solved with the warp they differ as their covariances
     (with the warp's terms) predict; held flat, the misfit shows (four seeded sets)."""

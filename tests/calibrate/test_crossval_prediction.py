@@ -47,6 +47,7 @@ def ratio_rms(runs) -> float:
     return float(np.sqrt(np.mean([r.ratio**2 for r in runs])))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", ["pinhole5", "fisheye"])
 def test_a_right_model_differs_as_its_covariances_predict(family):
     # measured over seeds 0-23, 14 views, 0.2 px noise (inside the coverage):
@@ -133,6 +134,7 @@ def field_runs():
     return out
 
 
+@pytest.mark.slow
 def test_corner_errors_that_are_fields_are_counted_by_their_model():
     # 0.1 px noise plus a 0.15 px field over each view (200 px long), seeds 0-9:
     # with σ from the residuals the halves differ 2.08x the prediction (ratio RMS;
