@@ -124,26 +124,9 @@ def _p(p: float) -> str:
 
 def real(seeds: int) -> list[str]:
     from camval.detect.images import detect_in_images
-    from camval.targets.definitions import CharucoBoard, Checkerboard
+    from tests.real_sets import real_sets
 
-    sets = [
-        (
-            "lifecam-checkerboard-640x480",
-            "*.png",
-            Checkerboard(name="lifecam_10x10", inner_corners=(10, 10), square_size_mm=25.4),
-        ),
-        (
-            "lifecam-charuco-1280x720",
-            "*.jpg",
-            CharucoBoard(
-                name="lifecam_charuco",
-                squares=(8, 8),
-                square_size_mm=25.4,
-                marker_size_mm=19.05,
-                dictionary="DICT_4X4_1000",
-            ),
-        ),
-    ]
+    sets = real_sets()
     rows = [
         "| set | seed | measured px | predicted px | ratio | p | verdict | causes seen "
         "| full-image measured / predicted px |",

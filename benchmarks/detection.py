@@ -217,27 +217,11 @@ def pipelines() -> list[dict]:
     """Plain OpenCV against camval's whole calibration on every real set."""
     from camval.calibrate.robust import calibrate_robust
     from camval.detect.images import detect_in_images
-    from camval.targets.definitions import CharucoBoard, Checkerboard
+    from camval.targets.definitions import Checkerboard
+    from tests.real_sets import real_sets
 
     rows = []
-    sets = [
-        (
-            "lifecam-checkerboard-640x480",
-            "*.png",
-            Checkerboard(name="lifecam_10x10", inner_corners=(10, 10), square_size_mm=25.4),
-        ),
-        (
-            "lifecam-charuco-1280x720",
-            "*.jpg",
-            CharucoBoard(
-                name="lifecam_charuco",
-                squares=(8, 8),
-                square_size_mm=25.4,
-                marker_size_mm=19.05,
-                dictionary="DICT_4X4_1000",
-            ),
-        ),
-    ]
+    sets = real_sets()
     for folder, pattern, target in sets:
         paths = sorted((REAL / folder).glob(pattern))
         gray = [cv2.imread(str(p), cv2.IMREAD_GRAYSCALE) for p in paths]

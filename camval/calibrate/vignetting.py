@@ -123,22 +123,23 @@ class VignettingResult:
 
     def measured_falloff(self, radius_px: np.ndarray) -> np.ndarray:
         """Interpolate the measured profile at radii in pixels (NaN beyond the measured range)."""
-        r = np.asarray(radius_px, dtype=float)
-        if not self.profile_radius_px:
-            return np.full(r.shape, np.nan)
         # the profile is 1 at the centre by its normalisation
-        pr = np.r_[0.0, self.profile_radius_px]
-        pf = np.r_[1.0, self.profile_falloff]
-        return np.where((r >= 0) & (r <= pr[-1]), np.interp(r, pr, pf), np.nan)
+        return self._profile_at(radius_px, self.profile_falloff, 1.0)
 
     def measured_falloff_sigma(self, radius_px: np.ndarray) -> np.ndarray:
         """Interpolate the profile's noise σ at radii in pixels (0 at the centre, NaN beyond)."""
+        return self._profile_at(radius_px, self.profile_sigma, 0.0)
+
+    def _profile_at(
+        self, radius_px: np.ndarray, values: tuple[float, ...], at_centre: float
+    ) -> np.ndarray:
+        """Interpolate per-annulus ``values`` (``at_centre`` at r = 0) at radii in pixels."""
         r = np.asarray(radius_px, dtype=float)
-        if not self.profile_sigma:
+        if not values:
             return np.full(r.shape, np.nan)
         pr = np.r_[0.0, self.profile_radius_px]
-        ps = np.r_[0.0, self.profile_sigma]
-        return np.where((r >= 0) & (r <= pr[-1]), np.interp(r, pr, ps), np.nan)
+        pv = np.r_[at_centre, values]
+        return np.where((r >= 0) & (r <= pr[-1]), np.interp(r, pr, pv), np.nan)
 
     def falloff(self, radius_px: np.ndarray) -> np.ndarray:
         """``V(r)`` at radii in pixels."""
