@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import TYPE_CHECKING
 
 from camval.cli._output import dumps_json, format_columns
 from camval.cli.render import parse_size
+
+if TYPE_CHECKING:
+    from camval.validate.plan import CapturePlan
 
 __all__ = ["register"]
 
@@ -68,7 +71,7 @@ def _plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def _summary(plan: Any) -> str:
+def _summary(plan: CapturePlan) -> str:
     """Describe the plan as a photographer reads it: the views, then the predicted σ."""
     focus = "the boards" if plan.focus_mm is None else f"{plan.focus_mm:.0f} mm"
     held = f", {', '.join(plan.held_zero)} held at zero" if plan.held_zero else ""

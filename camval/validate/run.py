@@ -395,7 +395,7 @@ def _choose_board(
         board = load_target(name)
         if not isinstance(board, Checkerboard):
             raise CamvalError(
-                f"{board.name}: validate renders checkerboards; give a checkerboard target"
+                f"{board.name}: validate and plan place checkerboards; give a checkerboard target"
             )
         focused, pose_set, nc = _central_poses(
             system, board, sensor, count, autofocus, seed, budget_px

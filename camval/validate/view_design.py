@@ -288,7 +288,10 @@ def design_views(
     """
     want = views if views is not None else max_views
     if want < 1 or want > len(candidates):
-        raise CamvalError(f"cannot choose {want} views from {len(candidates)} candidate poses")
+        raise CamvalError(
+            f"cannot choose {want} views from {len(candidates)} candidate poses: "
+            f"ask for 1 to {len(candidates)}"
+        )
     predictor = _prediction(cam, truth, sensor, held_zero)
     info = _view_information(cam, board, candidates, predictor.free)
     thirds = np.array([tolerances[_PREDICTED[n]] / 3 for n in _PREDICTED])

@@ -122,3 +122,10 @@ def test_a_lens_no_design_resolves_takes_the_drawn_count_and_says_so() -> None:
     assert len(plan.poses) == DRAWN_VIEWS and not plan.resolved
     assert "principal_point" in at_most
     assert all(f"{name}: predicted σ" in plan.advice for name in at_most)
+
+
+def test_plan_refuses_what_it_cannot_design(capsys) -> None:
+    assert main(["plan", "dgauss.50mm", "--views", "0"]) == 2
+    assert "ask for 1 to 120" in capsys.readouterr().err
+    assert main(["plan", "dgauss.50mm", "--target", "flat_field"]) == 2
+    assert "give a checkerboard target" in capsys.readouterr().err
