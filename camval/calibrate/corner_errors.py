@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from camval.calibrate.uncertainty import reduced_views, scaled_inverse
+from camval.calibrate.uncertainty import intrinsic_names_for, reduced_views, scaled_inverse
 
 __all__ = ["CornerErrorModel", "estimate_corner_error_model", "field_intrinsic_covariance"]
 
@@ -62,6 +62,28 @@ class CornerErrorModel:
         """The corners' error RMS per axis, px."""
         return float(np.sqrt(self.iid_px**2 + self.view_px**2 + self.shared_px**2))
 
+    def sandwich(
+        self, positions_px: list[np.ndarray], J: np.ndarray, rows: int = 2048
+    ) -> np.ndarray:
+        """``Jᵀ C J`` for C of :meth:`covariance`, without forming C whole.
+
+        ``J`` (M, P) holds one row per corner (one axis). C is built ``rows``
+        corners at a time, so memory stays at ``rows x M`` however many corners.
+        """
+        pos = np.concatenate(positions_px)
+        view_of = np.repeat(np.arange(len(positions_px)), [len(p) for p in positions_px])
+        out = self.iid_px**2 * (J.T @ J)
+        for lo in range(0, len(pos), rows):
+            hi = min(lo + rows, len(pos))
+            d = np.hypot(
+                pos[lo:hi, None, 0] - pos[None, :, 0], pos[lo:hi, None, 1] - pos[None, :, 1]
+            )
+            block = self.shared_px**2 * np.exp(-d / self.shared_length_px)
+            same = view_of[lo:hi, None] == view_of[None]
+            block += np.where(same, self.view_px**2 * np.exp(-d / self.view_length_px), 0.0)
+            out += J[lo:hi].T @ (block @ J)
+        return out
+
     def covariance(self, positions_px: list[np.ndarray]) -> np.ndarray:
         """Per-axis covariance of every corner's error, shape (M, M), M corners in all.
 
@@ -84,6 +106,8 @@ def field_intrinsic_covariance(
     tvecs: list[np.ndarray],
     xi: float | None,
     errors: CornerErrorModel,
+    *,
+    held_zero: tuple[str, ...] = (),
 ) -> np.ndarray:
     """Return the intrinsics' covariance, shape (P, P), under corner errors of ``errors``.
 
@@ -93,14 +117,18 @@ def field_intrinsic_covariance(
     ``S⁻¹ J̃ᵀ C J̃ S⁻¹``, C the model's covariance of every corner's error. With
     independent errors alone (``view_px = shared_px = 0``) it is the intrinsic
     block of ``σ² (JᵀJ)⁻¹`` with ``σ = iid_px``. Other parameters are those of
-    :func:`~camval.calibrate.uncertainty.parameter_covariance`.
+    :func:`~camval.calibrate.uncertainty.parameter_covariance`; ``held_zero``
+    names the terms the solve held (no variance).
     """
-    views = reduced_views(camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, None)
+    names = intrinsic_names_for(camera_model, len(np.ravel(dist)))
+    held = np.isin(names, held_zero)
+    views = reduced_views(
+        camera_model, corners_mm, corners_px, K, dist, rvecs, tvecs, xi, None, held
+    )
     S_inv = scaled_inverse(np.concatenate([v.triangle for v in views]))
-    C = errors.covariance(corners_px)
     Jt = np.concatenate([v.intrinsics for v in views])
     # rows of J̃ alternate u, v: each axis sees C
-    meat = Jt[0::2].T @ (C @ Jt[0::2]) + Jt[1::2].T @ (C @ Jt[1::2])
+    meat = errors.sandwich(corners_px, Jt[0::2]) + errors.sandwich(corners_px, Jt[1::2])
     return S_inv @ meat @ S_inv
 
 
@@ -133,8 +161,24 @@ def _binned_covariance(
     return float(np.mean(e**2)), dist, mean, count
 
 
+def _thinned(
+    errors_px: list[np.ndarray], positions_px: list[np.ndarray], max_corners: int
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Keep at most ``max_corners`` corners in all, chosen with a fixed seed."""
+    total = sum(len(e) for e in errors_px)
+    if total <= max_corners:
+        return errors_px, positions_px
+    keep = np.zeros(total, dtype=bool)
+    keep[np.random.default_rng(0).choice(total, max_corners, replace=False)] = True
+    cuts = np.cumsum([len(e) for e in errors_px])[:-1]
+    masks = np.split(keep, cuts)
+    return [e[m] for e, m in zip(errors_px, masks, strict=True)], [
+        p[m] for p, m in zip(positions_px, masks, strict=True)
+    ]
+
+
 def estimate_corner_error_model(
-    errors_px: list[np.ndarray], positions_px: list[np.ndarray]
+    errors_px: list[np.ndarray], positions_px: list[np.ndarray], max_corners: int = 4000
 ) -> CornerErrorModel:
     """Measure a :class:`CornerErrorModel` from corners whose truth is known.
 
@@ -144,6 +188,9 @@ def estimate_corner_error_model(
         Each view's detected less true corners, px.
     positions_px : list of ndarray of shape (N_v, 2)
         Where they lie in the image, px.
+    max_corners : int
+        More corners than this are thinned to this many, the same seeded choice
+        every time (the pairs' products take memory as the square of the count).
 
     The pairs' mean products, binned by distance within a view and across views,
     are fitted by least squares (weighted by the pairs in each bin) with the
@@ -153,6 +200,7 @@ def estimate_corner_error_model(
     """
     from scipy.optimize import nnls
 
+    errors_px, positions_px = _thinned(errors_px, positions_px, max_corners)
     variance, dist, mean, count = _binned_covariance(errors_px, positions_px)
     w = np.sqrt(count.ravel())
     best = None

@@ -554,11 +554,22 @@ def _judge(
             (
                 f"over {RATIO_LIMIT:g}x the prediction, but a right model gives a ratio this large "
                 f"in {100 * p_value:.1f} % of splits (the difference lies along about "
-                f"{directions:.1f} direction(s) of the intrinsics): one split cannot tell; "
-                "try other seeds or more views"
+                f"{directions:.1f} direction(s) of the intrinsics): one split cannot tell "
+                "whether the model or the data does not hold; try other seeds or more views"
+                + _suspects(checks)
             ),
         )
     return ratio, p_value, "fail", _fail_detail(ratio, p_value, checks, corner_errors)
+
+
+def _suspects(checks: ResidualChecks) -> str:
+    """Return the residual checks that point to a cause, as a sentence to append, or ""."""
+    seen = checks.ranked()
+    if not seen:
+        return ""
+    return ". If it does not hold, the residuals point to: " + "; ".join(
+        f"{c.name} ({c.text})" for c in seen
+    )
 
 
 def _probability(p: float) -> str:

@@ -60,7 +60,7 @@ def _add_validate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     p.add_argument(
         "--target",
         default="auto",
-        help="checkerboard target, or auto: the 20 mm board, or the 60 mm one where boards must stand far off (default)",
+        help="checkerboard target, or auto (default): the 9 x 6 board (20 mm squares, or 60 mm where boards must stand far off) or the 21 x 14 board, at the distance whose designed views resolve the comparisons",
     )
     p.add_argument(
         "--poses",

@@ -121,7 +121,7 @@ def _target_sha256(target: Any) -> list[str | None] | None:
     if target is None:
         return None
     from camval.resources import data_dir
-    from camval.validate.run import AUTO_TARGETS
+    from camval.validate.board_scene import AUTO_TARGETS
 
     out = []
     for name in AUTO_TARGETS if target == "auto" else (target,):

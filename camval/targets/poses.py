@@ -24,7 +24,7 @@ import numpy as np
 
 from camval.targets.definitions import Target, TargetFileError
 
-__all__ = ["Pose", "generate_poses", "load_poses", "rotation_xyz_deg"]
+__all__ = ["Pose", "generate_poses", "load_poses", "printed_outline_mm", "rotation_xyz_deg"]
 
 
 @dataclass(frozen=True)
@@ -281,14 +281,28 @@ def _outline_edges(outline: np.ndarray, per_edge: int = 16) -> np.ndarray:
     )
 
 
-def _outline(target: Target) -> np.ndarray:
+def printed_outline_mm(target: Target, per_edge: int = 16) -> np.ndarray:
+    """Points along the outline of the board's outer squares, board frame, mm.
+
+    The corner finders need the outer squares whole in the image.
+
+    Returns
+    -------
+    ndarray of shape (4 per_edge, 3)
+        The outline's four edges, sampled so that a distorting lens's bent edges
+        are followed.
+    """
+    return _outline_edges(_outline(target, pad_squares=1.0), per_edge)
+
+
+def _outline(target: Target, pad_squares: float = 1.25) -> np.ndarray:
     """Return the part of the board that must stay in the frame, shape (4, 3), board frame.
 
-    The outer squares (or circles) with a quarter square of white around them: the
-    finders need the outer squares' edges, not the whole margin.
+    The outer squares (or circles) with a quarter square of white around them (by
+    default): the finders need the outer squares' edges, not the whole margin.
     """
     c = target.corners_mm
-    pad = 1.25 * getattr(target, "square_size_mm", getattr(target, "spacing_mm", 0.0))
+    pad = pad_squares * getattr(target, "square_size_mm", getattr(target, "spacing_mm", 0.0))
     x0, y0 = c[:, 0].min() - pad, c[:, 1].min() - pad
     x1, y1 = c[:, 0].max() + pad, c[:, 1].max() + pad
     return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])

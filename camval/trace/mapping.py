@@ -62,6 +62,23 @@ class LensTruth:
         out = np.interp(r, self.height_px, self.field_rad)
         return np.where(r <= self.height_px[-1], out, np.nan)
 
+    def pixels_of_points(self, points_cam_mm: np.ndarray) -> np.ndarray:
+        """Return the pixels (..., 2) of camera-frame points (..., 3) under this central mapping.
+
+        Each point's field angle, seen from the entrance pupil (the frame's
+        origin), imaged at this mapping's height along its azimuth about the
+        principal point; NaN beyond the mapping's field.
+        """
+        p = np.asarray(points_cam_mm, dtype=float)
+        rho = np.hypot(p[..., 0], p[..., 1])
+        theta = np.arctan2(rho, p[..., 2])
+        h = np.interp(theta, self.field_rad, self.height_px)
+        h = np.where(theta <= self.field_rad[-1], h, np.nan)
+        c = np.where(rho > 0, p[..., 0] / np.where(rho > 0, rho, 1.0), 0.0)
+        s = np.where(rho > 0, p[..., 1] / np.where(rho > 0, rho, 1.0), 0.0)
+        cu, cv = self.principal_point_px
+        return np.stack([cu + h * c, cv + h * s], axis=-1)
+
     def rays_of_pixels(self, uv: np.ndarray) -> np.ndarray:
         """Return unit camera-frame directions (..., 3) that the real lens images at pixels (..., 2)."""
         cu, cv = self.principal_point_px

@@ -187,6 +187,7 @@ def model_comparisons(
     tol: dict[str, float],
     std: dict[str, float] | None,
     covariance: np.ndarray | None = None,
+    truth_sigma: dict[str, float] | None = None,
 ) -> tuple[list[Comparison], dict[str, Any]]:
     """Compare a camera model with the prescription-derived truth.
 
@@ -194,7 +195,9 @@ def model_comparisons(
     are a calibration's; with them each comparison passes within its tolerance
     or three standard deviations of what calibration noise alone gives it, if
     larger (a difference the views cannot resolve is not the model's). A claimed
-    model has neither.
+    model has neither. ``truth_sigma`` (by comparison name, its unit) is the
+    truth's own uncertainty for these views
+    (:func:`camval.validate.view_bias.non_central_bias`), added in quadrature.
 
     Returns
     -------
@@ -203,7 +206,7 @@ def model_comparisons(
     data : dict
         The distortion curves and the projection-difference vectors (the report's plots).
     """
-    out = _focal_and_centre(cam, truth, tol, std)
+    out = _focal_and_centre(cam, truth, tol, std, truth_sigma or {})
     mapping, data = _mapping_comparisons(cam, truth, sensor, tol, covariance)
     return out + mapping, data
 
@@ -213,6 +216,7 @@ def _focal_and_centre(
     truth: LensTruth,
     tol: dict[str, float],
     std: dict[str, float] | None,
+    truth_sigma: dict[str, float],
 ) -> list[Comparison]:
     """Compare the focal lengths with ``f_eq / pitch``, the principal point with the axis."""
     out: list[Comparison] = []
@@ -223,20 +227,23 @@ def _focal_and_centre(
         err = 100 * abs(value / f_true - 1)
         sigma_pct = 100 * std[axis] / scale / f_true if std and axis in std else None
         extra = f" ± {std[axis]:.3g}" if std and axis in std else ""
+        name = f"focal_length_{axis}"
+        sigma_pct, note = _with_truth_sigma(sigma_pct, truth_sigma.get(name), "%")
         out.append(
             judged(
-                f"focal_length_{axis}",
+                name,
                 err,
                 tol["focal_length_pct"],
                 sigma_pct,
                 "%",
                 f"{axis}{' / (1 + xi)' if scale != 1.0 else ''} {value:.3f}{extra} px "
-                f"against f_eq / pitch {f_true:.3f} px",
+                f"against f_eq / pitch {f_true:.3f} px{note}",
             )
         )
     cu, cv = truth.principal_point_px
     dpp = math.hypot(cam.K[0, 2] - cu, cam.K[1, 2] - cv)
     sigma_pp = math.hypot(std.get("cx", 0.0), std.get("cy", 0.0)) if std else None
+    sigma_pp, note = _with_truth_sigma(sigma_pp, truth_sigma.get("principal_point"), "px")
     out.append(
         judged(
             "principal_point",
@@ -244,10 +251,26 @@ def _focal_and_centre(
             tol["principal_point_px"],
             sigma_pp,
             "px",
-            f"({cam.K[0, 2]:.2f}, {cam.K[1, 2]:.2f}) against the axis at ({cu:.2f}, {cv:.2f})",
+            f"({cam.K[0, 2]:.2f}, {cam.K[1, 2]:.2f}) against the axis at ({cu:.2f}, {cv:.2f})"
+            + note,
         )
     )
     return out
+
+
+def _with_truth_sigma(
+    sigma: float | None, truth_sigma: float | None, unit: str
+) -> tuple[float | None, str]:
+    """Add the truth's own σ to a calibration's in quadrature; say so for the detail."""
+    if sigma is None or truth_sigma is None:
+        return sigma, ""
+    combined = math.hypot(sigma, truth_sigma)
+    if truth_sigma < 0.1 * combined:
+        return combined, ""
+    return combined, (
+        f"; σ includes {truth_sigma:.2g} {unit} that the boards' spread in distance alone "
+        "gives (the lens is not central)"
+    )
 
 
 def _mapping_comparisons(

@@ -21,7 +21,7 @@ from camval.optics.prescription import Prescription
 from camval.sensor.spec import SensorModel
 from camval.targets.poses import Pose
 from camval.trace.system import optical_system
-from camval.validate.run import calibrated_family, candidate_scene, designed_views
+from camval.validate.board_scene import design_scene
 from camval.validate.tolerances import load_tolerances
 from camval.validate.view_design import CORNER_NOISE_PX, ViewPlan
 
@@ -138,11 +138,22 @@ def plan_views(
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     tol = load_tolerances(tolerances, p.name)
     system = optical_system(p, f_number=f_number, focus_mm=focus_mm)
-    scene = candidate_scene(system, target, sensor, focus_mm is None, seed, tol)
-    chosen, _, table, held = calibrated_family(
-        scene.system, sensor, "auto", "opencv", scene.nc.reference_distance_mm
+    designed = design_scene(
+        system,
+        target,
+        sensor,
+        tol,
+        autofocus=focus_mm is None,
+        seed=seed,
+        views=views,
+        corner_noise_px=corner_noise_px,
     )
-    scene, design = designed_views(scene, sensor, tol, chosen, table, held, views, corner_noise_px)
+    scene, design, chosen, held = (
+        designed.scene,
+        designed.plan,
+        designed.camera_model,
+        designed.held_zero,
+    )
     if design is None:
         raise CamvalError(f"{p.name}: no camera-model fit of this lens to design views with")
     centre = scene.board.corners_mm.mean(axis=0)

@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from camval.calibrate.projection_uncertainty import uncertainty_data
 from camval.calibrate.robust import calibrate_once
@@ -23,28 +21,20 @@ from camval.detect.checkerboard import detect_checkerboard
 from camval.detect.images import map_in_threads
 from camval.errors import CamvalError
 from camval.fileio import json_safe
-from camval.models.camera_fit import fit_camera_models
 from camval.optics.library import load_lens
 from camval.optics.prescription import Prescription
 from camval.progress import progress_bar
 from camval.report.thumbnails import thumbnail
-from camval.scene.views import (
-    RenderSet,
-    board_poses,
-    default_distance_mm,
-    focus_for_distance,
-    render_views,
-)
+from camval.scene.views import RenderSet, render_views
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import Checkerboard, load_target
-from camval.targets.poses import Pose
-from camval.trace.mapping import LensTruth, NonCentrality, lens_truth, non_centrality
+from camval.trace.mapping import LensTruth, NonCentrality, lens_truth
 from camval.trace.system import OpticalSystem, optical_system
+from camval.validate.board_scene import DesignedScene, design_scene
 from camval.validate.camera_choice import (
     AUTO_CAMERA_TOLERANCE_PX,
     CALIBRATED_FAMILIES,
     choose_camera_model,
-    held_zero_terms,
 )
 from camval.validate.compare import CameraIntrinsics
 from camval.validate.comparisons import (
@@ -61,7 +51,8 @@ from camval.validate.tolerances import (
     DEFAULT_TOLERANCES,
     load_tolerances,
 )
-from camval.validate.view_design import CORNER_NOISE_PX, DRAWN_VIEWS, ViewPlan, design_views
+from camval.validate.view_bias import non_central_bias
+from camval.validate.view_design import ViewPlan
 
 __all__ = [
     "AUTO_CAMERA_TOLERANCE_PX",
@@ -76,18 +67,6 @@ __all__ = [
 
 # the names these had before the comparisons moved to camval.validate.comparisons
 _model_comparisons = model_comparisons
-
-
-# boards for ``target="auto"``, smallest first: the first whose squares image at
-# MIN_SQUARE_PX or more where a central model holds is used. Below about 40 px a
-# square, the corner finders' error grows (measured: 0.19 px RMS at 20 px squares
-# against under 0.05 px at 70 px).
-AUTO_TARGETS = ("checkerboard_9x6_20mm", "checkerboard_9x6_60mm")
-MIN_SQUARE_PX = 40.0
-# candidate poses the view design chooses from
-CANDIDATE_VIEWS = 120
-# defocus blur radius the boards' depth spread may cause, px
-MAX_BLUR_RADIUS_PX = 1.5
 
 
 def _lens_provenance(p: Prescription) -> dict[str, Any]:
@@ -129,7 +108,7 @@ def validate(
     ``model`` is a rung of :data:`camval.models.LADDER` or ``"auto"`` with
     ``tolerance_px`` (and ``tolerance_ri``): the cheapest rung predicted to image the
     boards within those tolerances of the full trace. ``poses`` views are chosen
-    from :data:`CANDIDATE_VIEWS` candidates by the uncertainty they predict
+    from :data:`camval.validate.board_scene.CANDIDATE_VIEWS` candidates by the uncertainty they predict
     (:func:`camval.validate.view_design.design_views`); by default as many as
     resolve every comparison that can be resolved.
 
@@ -142,12 +121,19 @@ def validate(
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     tol = load_tolerances(tolerances, p.name)
     lens_at_f = optical_system(p, f_number=f_number, focus_mm=focus_mm)
-    scene = candidate_scene(lens_at_f, target, sensor, focus_mm is None, seed, tol)
-    system = scene.system
-    chosen, why, fit_table, held = calibrated_family(
-        system, sensor, camera_model, solver, scene.nc.reference_distance_mm
+    designed = design_scene(
+        lens_at_f,
+        target,
+        sensor,
+        tol,
+        autofocus=focus_mm is None,
+        seed=seed,
+        camera_model=camera_model,
+        solver=solver,
+        views=poses,
     )
-    scene, plan = designed_views(scene, sensor, tol, chosen, fit_table, held, poses)
+    scene, plan, chosen = designed.scene, designed.plan, designed.camera_model
+    system = scene.system
     views = render_views(
         system,
         scene.board,
@@ -167,29 +153,22 @@ def validate(
     dets = _detect_views(views, scene.board, progress)
     # one solve: renders have no outlier corners or views to drop
     cal = calibrate_once(
-        dets, scene.board.corners_mm, size, camera_model=chosen, solver=solver, held_zero=held
+        dets,
+        scene.board.corners_mm,
+        size,
+        camera_model=chosen,
+        solver=solver,
+        held_zero=designed.held_zero,
     )
     cam = CameraIntrinsics(chosen, cal.K, cal.dist, size, cal.xi)
-    comps, data = model_comparisons(
-        cam, truth, sensor, tol, cal.std, covariance_or_none(cal, dets, scene.board.corners_mm)
-    )
+    bias = non_central_bias(dets, views.views, scene.board, cal, truth, solver)
+    cov = covariance_or_none(cal, dets, scene.board.corners_mm)
+    comps, data = model_comparisons(cam, truth, sensor, tol, cal.std, cov, truth_sigma=bias)
     comps = [_with_views_needed(c, sum(v.found for v in cal.views), plan) for c in comps]
     comps.append(reprojection_comparison(cal, tol))
     comps.append(_non_centrality_comparison(scene.nc, truth, tol))
-    # falloff: flat field through the same lens (and model, and the samples per pixel
-    # --model auto may have raised), fitted, against the relative illumination
     rendered_model, spp = views.truth["model"], views.truth["spp"]
-    flat = render_views(
-        system,
-        load_target("flat_field"),
-        sensor=sensor,
-        model=rendered_model,
-        spp=spp,
-        focus_mm=system.focus_mm,
-        seed=seed + 7,
-        progress=progress,
-    )
-    fall = fit_vignetting([flat.views[0].dn.astype(float) - sensor.black_level_dn])
+    flat, fall = _flat_field(system, sensor, rendered_model, spp, seed, progress)
     comp, data["falloff"] = falloff_comparison(system, truth, sensor, fall, tol, seed)
     comps.append(comp)
     data["residuals"] = residual_vectors(dets, cal, scene.board)
@@ -197,13 +176,10 @@ def validate(
     data["thumbnails"] = _render_thumbnails(views, flat, dets, f"{rendered_model}, {spp} spp")
     settings = {
         "lens": _lens_provenance(p),
-        "target": scene.board.name,
-        "target_reason": scene.reason,
-        "poses": len(scene.poses),
-        "view_plan": None if plan is None else plan.as_dict(),
+        **_scene_settings(designed),
         "model": rendered_model,
         "model_choice": views.truth["model_choice"],
-        **_camera_model_settings(chosen, why, fit_table),
+        **_camera_model_settings(chosen, designed.camera_model_reason, designed.fit_table),
         "solver": solver,
         "spp": spp,
         "image_size": list(size),
@@ -217,22 +193,42 @@ def validate(
     return LensValidation(p.name, all(c.passed for c in comps), comps, settings, data)
 
 
-def calibrated_family(
-    system: OpticalSystem, sensor: SensorModel, camera_model: str, solver: str, distance_mm: float
-) -> tuple[str, str, Any, tuple[str, ...]]:
-    """Return the family to calibrate, why, the fit table it was chosen by, and the terms held.
+def _scene_settings(designed: DesignedScene) -> dict[str, Any]:
+    """Return the board, why it (its squares, the pools that resolved less), its fill, the views."""
+    scene = designed.scene
+    reason = scene.reason
+    if reason != "as asked":
+        reason += f", spanning {scene.fill:.0%} of the frame"
+    if designed.tried:
+        reason += "; tried first: " + "; ".join(designed.tried)
+    return {
+        "target": scene.board.name,
+        "target_reason": reason,
+        "board_fill": scene.fill,
+        "poses": len(scene.poses),
+        "view_plan": None if designed.plan is None else designed.plan.as_dict(),
+    }
 
-    ``camera_model="auto"``: :func:`choose_camera_model` at the boards' distance,
-    with the terms its cheapest fit does not need held at zero
-    (:func:`held_zero_terms`); a family asked for is calibrated whole.
+
+def _flat_field(
+    system: OpticalSystem, sensor: SensorModel, model: str, spp: int, seed: int, progress: bool
+) -> tuple[RenderSet, Any]:
+    """Render a flat field through the lens as the boards were (model, samples) and fit it.
+
+    The same rung and samples per pixel as the boards (``--model auto`` may have
+    raised them); returns the render and its :func:`fit_vignetting` result.
     """
-    if camera_model != "auto":
-        return camera_model, "as asked", None, ()
-    chosen, why, table = choose_camera_model(system, sensor, distance_mm)
-    held = held_zero_terms(chosen, table, solver)
-    if held:
-        why += f"; {', '.join(held)} held at zero (the fit needs none of them)"
-    return chosen, why, table, held
+    flat = render_views(
+        system,
+        load_target("flat_field"),
+        sensor=sensor,
+        model=model,
+        spp=spp,
+        focus_mm=system.focus_mm,
+        seed=seed + 7,
+        progress=progress,
+    )
+    return flat, fit_vignetting([flat.views[0].dn.astype(float) - sensor.black_level_dn])
 
 
 def _camera_model_settings(chosen: str, why: str, fit_table: Any) -> dict[str, Any]:
@@ -274,56 +270,6 @@ def _with_views_needed(c: Comparison, views: int, plan: ViewPlan | None) -> Comp
     return replace(c, detail=f"{c.detail}; {hint}")
 
 
-def designed_views(
-    scene: _BoardScene,
-    sensor: SensorModel,
-    tol: dict[str, float],
-    chosen: str,
-    fit_table: Any,
-    held: tuple[str, ...],
-    count: int | None,
-    corner_noise_px: float = CORNER_NOISE_PX,
-) -> tuple[_BoardScene, ViewPlan | None]:
-    """Choose the views to render from the scene's candidate poses (:func:`design_views`).
-
-    ``count`` views, or as many as resolve every comparison that can be resolved.
-    The camera the design predicts with is the fit of the calibrated family to the
-    prescription (its cheapest fit where the family holds it); the
-    omnidirectional model, which the design does not cover, takes the first
-    ``count`` (or :data:`DRAWN_VIEWS`) candidates as they were drawn.
-    """
-    system = scene.system
-    fit = None
-    if chosen != "omnidir":
-        if fit_table is None:
-            fit_table = fit_camera_models(
-                system, sensor, distances_mm=[scene.nc.reference_distance_mm]
-            )
-        name = fit_table.recommended
-        fit = fit_table.model(name if name in CALIBRATED_FAMILIES.get(chosen, ()) else chosen)
-    if fit is None or fit.K is None:
-        plan = None
-        poses = list(scene.poses[: count or DRAWN_VIEWS])
-    else:
-        size = (sensor.width_px, sensor.height_px)
-        cam = CameraIntrinsics(chosen, fit.K, fit.dist, size, None)
-        truth = lens_truth(system, sensor, object_distance_mm=scene.nc.reference_distance_mm)
-        plan = design_views(
-            cam,
-            truth,
-            sensor,
-            scene.board,
-            list(scene.poses),
-            tol,
-            held_zero=held,
-            views=count,
-            corner_noise_px=corner_noise_px,
-        )
-        poses = list(plan.poses)
-    pts = np.concatenate([q.to_cam(scene.board.corners_mm) for q in poses])
-    return replace(scene, poses=poses, nc=non_centrality(system, sensor, pts)), plan
-
-
 def _setting_figures(system: OpticalSystem) -> dict[str, Any]:
     """Return a run's f-number, focus (None at infinity) and ``f_eq`` for its settings."""
     par = system.paraxial
@@ -332,141 +278,6 @@ def _setting_figures(system: OpticalSystem) -> dict[str, Any]:
         "focus_mm": None if math.isinf(par.focus_mm) else par.focus_mm,
         "f_eq_mm": par.f_eq_mm,
     }
-
-
-@dataclass(frozen=True)
-class _BoardScene:
-    """The board validate renders, where, and why.
-
-    Attributes
-    ----------
-    board : Checkerboard
-    system : OpticalSystem
-        The lens focused for the boards.
-    poses : list of Pose
-    nc : NonCentrality
-        Of the poses' corners.
-    reason : str
-        Why this board (``"as asked"`` for a named one).
-    """
-
-    board: Checkerboard
-    system: OpticalSystem
-    poses: list[Pose]
-    nc: NonCentrality
-    reason: str
-
-
-def candidate_scene(
-    system: OpticalSystem,
-    target: str,
-    sensor: SensorModel,
-    autofocus: bool,
-    seed: int,
-    tol: dict[str, float],
-) -> _BoardScene:
-    """Return the board and the :data:`CANDIDATE_VIEWS` poses the view design chooses from.
-
-    :func:`_choose_board` with the non-centrality held to 0.8 of its tolerance.
-    """
-    return _choose_board(
-        system, target, sensor, CANDIDATE_VIEWS, autofocus, seed, 0.8 * tol["non_centrality_px"]
-    )
-
-
-def _choose_board(
-    system: OpticalSystem,
-    target: str,
-    sensor: SensorModel,
-    count: int,
-    autofocus: bool,
-    seed: int,
-    budget_px: float,
-) -> _BoardScene:
-    """Choose the board and place its views where a central model holds.
-
-    ``target="auto"``: the first of AUTO_TARGETS whose squares image at
-    MIN_SQUARE_PX or more; where none does, the one with the largest squares (the
-    first, the smaller and nearer board, where they tie to 1 %).
-    """
-    candidates = AUTO_TARGETS if target == "auto" else (target,)
-    tried: list[tuple[float, _BoardScene]] = []
-    for name in candidates:
-        board = load_target(name)
-        if not isinstance(board, Checkerboard):
-            raise CamvalError(
-                f"{board.name}: validate and plan place checkerboards; give a checkerboard target"
-            )
-        focused, pose_set, nc = _central_poses(
-            system, board, sensor, count, autofocus, seed, budget_px
-        )
-        square_px = focused.paraxial.f_eq_mm / sensor.pixel_pitch_mm * board.square_size_mm
-        square_px /= nc.reference_distance_mm
-        tried.append((square_px, _BoardScene(board, focused, pose_set, nc, "as asked")))
-        if square_px >= MIN_SQUARE_PX:
-            break
-    else:
-        best = max(t[0] for t in tried)
-        tried.append(next(t for t in tried if t[0] >= 0.99 * best))
-    square_px, scene = tried[-1]
-    if target != "auto":
-        return scene
-    nc = scene.nc
-    reason = (
-        f"squares {square_px:.0f} px at {nc.reference_distance_mm:.0f} mm, where a central "
-        f"model holds to {nc.max_px:.2f} px (at least {MIN_SQUARE_PX:.0f} px wanted)"
-    )
-    return replace(scene, reason=reason)
-
-
-def _central_poses(
-    system: OpticalSystem,
-    board: Checkerboard,
-    sensor: SensorModel,
-    count: int,
-    autofocus: bool,
-    seed: int,
-    budget_px: float,
-) -> tuple[OpticalSystem, list[Pose], NonCentrality]:
-    """Poses far enough that a central model holds to ``budget_px``; the lens focused on them.
-
-    Start where the board spans 55 % of the frame; while the non-centrality over the
-    corners of all views exceeds the budget, move the boards out. The shift falls as
-    1/D for a set scaled as a whole but as 1/D² for boards of fixed size (their depth
-    spread shrinks relative to D), so each step moves out by the square root of the
-    excess. A lens whose pupil barely moves keeps the first distance. With
-    ``autofocus`` the lens focuses on each distance tried; else it keeps its focus.
-
-    The boards' distances spread by up to ±15 %, less where that would blur them:
-    the spread is held to a defocus blur of at most MAX_BLUR_RADIUS_PX (a long lens
-    at 3.6 m would otherwise blur the nearest boards by 9 px).
-    """
-    from camval.models.approximate import pinhole_dof_model
-
-    distance = default_distance_mm(board, system.paraxial.f_eq_mm, sensor)
-    for _ in range(10):
-        focused = system.at(focus_mm=focus_for_distance(system, distance)) if autofocus else system
-        # blur radius (px) per unit relative depth offset, at the focused distance
-        dof = pinhole_dof_model(focused.paraxial)
-        blur_per_spread = (
-            0.5 * float(dof.coc_diameter_mm(np.array([distance * 1.01]))[0]) / 0.01
-        ) / sensor.pixel_pitch_mm
-        spread = min(0.15, MAX_BLUR_RADIUS_PX / blur_per_spread) if blur_per_spread > 0 else 0.15
-        pose_set = board_poses(
-            focused,
-            board,
-            sensor,
-            count=count,
-            distance_mm=distance,
-            seed=seed,
-            distance_spread=spread,
-        )
-        pts = np.concatenate([q.to_cam(board.corners_mm) for q in pose_set])
-        nc = non_centrality(focused, sensor, pts)
-        if nc.max_px <= budget_px:
-            break
-        distance *= 1.05 * math.sqrt(nc.max_px / budget_px)
-    return focused, pose_set, nc
 
 
 def _detect_views(views: RenderSet, board: Checkerboard, progress: bool) -> list[Any]:

@@ -221,6 +221,14 @@ def test_the_verdict_rule():
     assert judge(_comparison(1.4, 1.0, one), 500, checks, "independent")[2] == "pass"
     ratio, p, verdict, detail = judge(_comparison(1.8, 1.0, one), 500, checks, "independent")
     assert verdict == "inconclusive" and 0.05 < p < 0.1 and "one split cannot tell" in detail
+    assert "the residuals point to" not in detail
+    # an inconclusive ratio still names what the residuals point to
+    bent = cs.wrong_model(0)
+    suspect = residual_checks(
+        [(calibrate_robust(bent, cs.BOARD.corners_mm, cs.SIZE), bent)], cs.BOARD.corners_mm
+    )
+    detail = judge(_comparison(1.8, 1.0, one), 500, suspect, "independent")[3]
+    assert "If it does not hold, the residuals point to: too few parameters (" in detail
     ratio, p, verdict, detail = judge(_comparison(3.0, 1.0, one), 500, checks, "independent")
     assert verdict == "fail" and p < 0.01 and ratio == 3.0
     assert "No residual check points to a cause" in detail and "Not seen: too few" in detail

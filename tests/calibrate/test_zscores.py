@@ -176,6 +176,54 @@ def test_the_error_model_is_measured_from_known_errors():
     assert 0.0 < got.shared_px < 0.06
 
 
+def test_the_error_covariance_is_applied_in_blocks_as_it_is_whole():
+    rng = np.random.default_rng(2)
+    pos = [rng.uniform(0, 1000, (40, 2)) for _ in range(5)]
+    model = CornerErrorModel(0.05, 0.08, 200.0, 0.03, 400.0)
+    J = rng.normal(size=(200, 6))
+    whole = J.T @ model.covariance(pos) @ J
+    assert model.sandwich(pos, J, rows=7) == pytest.approx(whole, rel=1e-12, abs=1e-15)
+
+
+def test_held_terms_get_no_variance_under_an_error_model():
+    dets = zs.views(zs.CAMERAS["pinhole5"], 1)
+    held = ("p1", "p2", "k3")
+    r = calibrate_opencv(dets, zs.BOARD.corners_mm, zs.SIZE, held_zero=held)
+    obj, img = arrays(r, dets)
+    pc = parameter_covariance("pinhole5", obj, img, r.K, r.dist, r.rvecs, r.tvecs, held_zero=held)
+    cov = field_intrinsic_covariance(
+        "pinhole5",
+        obj,
+        img,
+        r.K,
+        r.dist,
+        r.rvecs,
+        r.tvecs,
+        None,
+        CornerErrorModel(pc.sigma_px),
+        held_zero=held,
+    )
+    assert np.all(np.diag(cov)[-3:] == 0.0)
+    sd = np.sqrt(np.diag(cov)[:6])
+    assert np.abs((cov[:6, :6] - pc.intrinsic_covariance[:6, :6]) / np.outer(sd, sd)).max() < 1e-8
+
+
+def test_many_corners_are_thinned_the_same_way_every_time():
+    rng = np.random.default_rng(6)
+    pos = [rng.uniform(0, 1000, (300, 2)) for _ in range(10)]
+    truth = CornerErrorModel(0.05, 0.08, 200.0, 0.0, 400.0)
+    e = np.concatenate(
+        [np.linalg.cholesky(truth.covariance([p])) @ rng.normal(size=(300, 2)) for p in pos]
+    )
+    parts = np.split(e, np.cumsum([len(p) for p in pos])[:-1])
+    got = estimate_corner_error_model(parts, pos, max_corners=1500)
+    assert got == estimate_corner_error_model(parts, pos, max_corners=1500)
+    assert got.iid_px == pytest.approx(0.05, rel=0.3) and got.view_px == pytest.approx(
+        0.08, rel=0.3
+    )
+    assert got != estimate_corner_error_model(parts, pos)
+
+
 @pytest.mark.slow
 def test_known_outside_camera_is_within_3_sigma():
     # the set: 14 boards of 960 x 720 imaged through OpenCV's own pinhole +

@@ -13,6 +13,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import re
 
 import cv2
 import numpy as np
@@ -21,12 +22,21 @@ import pytest
 from camval.calibrate.opencv import CameraIntrinsics, calibrate_opencv, project_points
 from camval.cli import main
 from camval.detect.checkerboard import Detection
+from camval.errors import CamvalError
 from camval.optics import load_lens
 from camval.sensor.spec import SensorModel
+from camval.targets.poses import Pose, printed_outline_mm
 from camval.trace.mapping import lens_truth
 from camval.trace.system import optical_system
+from camval.validate.board_scene import (
+    AUTO_TIERS,
+    CANDIDATE_VIEWS,
+    MIN_SQUARE_PX,
+    _choose_board,
+    _imaged_whole,
+    design_scene,
+)
 from camval.validate.camera_choice import choose_camera_model, held_zero_terms
-from camval.validate.run import CANDIDATE_VIEWS, _choose_board
 from camval.validate.tolerances import load_tolerances
 from camval.validate.view_design import DRAWN_VIEWS, MAX_VIEWS, MIN_VIEWS, design_views
 
@@ -38,7 +48,7 @@ def _scene(lens: str = "dgauss.50mm"):
     p = load_lens(lens)
     tol = load_tolerances(None, p.name)
     scene = _choose_board(
-        optical_system(p, f_number=8.0), "auto", SENSOR, CANDIDATE_VIEWS, True, 0, 0.8
+        optical_system(p, f_number=8.0), AUTO_TIERS[0], SENSOR, CANDIDATE_VIEWS, True, 0, 0.8
     )
     chosen, _, table = choose_camera_model(scene.system, SENSOR, scene.nc.reference_distance_mm)
     fit = table.model(table.recommended)
@@ -113,7 +123,9 @@ def test_plan_prints_the_views_to_shoot(capsys) -> None:
     assert {p["name"] for p in doc["predicted"]} >= {"principal_point", "focal_length_fx"}
     assert main(["plan", "dgauss.50mm", "--views", "9"]) == 0
     text = capsys.readouterr().out
-    assert "9 views of checkerboard_9x6_20mm" in text and "principal_point" in text
+    # nine views of the 9 x 6 board cannot resolve the principal point; of the 21 x 14 they can
+    assert doc["target"] == "checkerboard_21x14_20mm" and doc["resolved"]
+    assert "9 views of checkerboard_21x14_20mm" in text and "principal_point" in text
 
 
 def test_a_lens_no_design_resolves_takes_the_drawn_count_and_says_so() -> None:
@@ -126,6 +138,49 @@ def test_a_lens_no_design_resolves_takes_the_drawn_count_and_says_so() -> None:
 
 def test_plan_refuses_what_it_cannot_design(capsys) -> None:
     assert main(["plan", "dgauss.50mm", "--views", "0"]) == 2
-    assert "ask for 1 to 120" in capsys.readouterr().err
+    assert re.search(r"from \d+ candidate poses: ask for 1 to \d+", capsys.readouterr().err)
     assert main(["plan", "dgauss.50mm", "--target", "flat_field"]) == 2
     assert "give a checkerboard target" in capsys.readouterr().err
+
+
+def test_a_longer_lens_gets_the_board_and_distance_that_resolve() -> None:
+    # the 9 x 6 board leaves the double-Gauss's principal point unresolved at either
+    # distance; the 21 x 14 board at 55 % of the frame images its squares at 32 px
+    # (passed over), at 80 % resolves everything with the fewest views
+    p = load_lens("dgauss.50mm")
+    tol = load_tolerances(None, p.name)
+    d = design_scene(optical_system(p, f_number=8.0), "auto", SENSOR, tol, autofocus=True, seed=0)
+    assert d.plan is not None and d.plan.resolved and len(d.scene.poses) == MIN_VIEWS
+    assert (d.scene.board.name, d.scene.fill) == ("checkerboard_21x14_20mm", 0.8)
+    assert d.scene.square_px >= MIN_SQUARE_PX and d.held_zero == ("p1", "p2", "k3")
+    assert len(d.tried) == 3
+    assert d.tried[0].startswith("checkerboard_9x6_20mm spanning 55% of the frame: 1 of 7")
+    assert "squares 32 px" in d.tried[2]
+    # a named board is kept, only its distance is designed
+    named = design_scene(
+        optical_system(p, f_number=8.0),
+        "checkerboard_9x6_20mm",
+        SENSOR,
+        tol,
+        autofocus=True,
+        seed=0,
+    )
+    assert named.scene.board.name == "checkerboard_9x6_20mm" and named.scene.reason == "as asked"
+    assert not named.plan.resolved and len(named.tried) == 2
+
+
+def test_candidates_the_lens_images_partly_outside_the_frame_are_left_out() -> None:
+    scene, cam, *_ = _scene()
+    kept = _imaged_whole(cam, scene.board, list(scene.poses))
+    assert 0.5 * len(scene.poses) < len(kept) < len(scene.poses)
+    edge = printed_outline_mm(scene.board)
+    for q in scene.poses:
+        rvec = cv2.Rodrigues(q.R)[0]
+        px = project_points(cam.camera_model, edge, rvec, q.t_mm, cam.K, cam.dist)
+        inside = bool(np.all((px >= 2.0) & (px <= np.array([1277.0, 957.0]))))
+        assert inside == any(q is k for k in kept)
+    with pytest.raises(CamvalError, match="no candidate view images the whole board"):
+        # boards moved 5 m to the side
+        shift = np.zeros((4, 4))
+        shift[0, 3] = 5000.0
+        _imaged_whole(cam, scene.board, [Pose(q.T_cam_board + shift) for q in scene.poses[:3]])
