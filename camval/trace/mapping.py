@@ -231,6 +231,31 @@ def non_centrality(
         Object distances traced (>= 2).
     """
     pts = np.asarray(points_cam_mm, dtype=float).reshape(-1, 3)
+    heights = _own_distance_heights(system, sensor, pts, distances)
+    shift = np.abs(heights.own - heights.reference)[heights.keep]
+    ref, near, far = heights.reference_mm, heights.near_mm, heights.far_mm
+    if shift.size == 0:
+        return NonCentrality(0.0, 0.0, ref, (near, far))
+    return NonCentrality(float(shift.max()), float(np.sqrt(np.mean(shift**2))), ref, (near, far))
+
+
+@dataclass(frozen=True)
+class _OwnHeights:
+    """Image heights of scene points at their own distance and at the reference one, px."""
+
+    own: np.ndarray  # (N,), NaN beyond the field every traced map reaches
+    reference: np.ndarray  # (N,)
+    keep: np.ndarray  # (N,) bool: inside that field
+    reference_mm: float
+    near_mm: float
+    far_mm: float
+    reference_map: LensTruth
+
+
+def _own_distance_heights(
+    system: OpticalSystem, sensor: SensorModel, pts: np.ndarray, distances: int
+) -> _OwnHeights:
+    """Trace the chief-ray map at ``distances`` distances over the points' range; interpolate."""
     dist = np.linalg.norm(pts, axis=-1)
     field = np.arctan2(np.hypot(pts[:, 0], pts[:, 1]), pts[:, 2])
     ref = float(np.median(dist))
@@ -240,16 +265,37 @@ def non_centrality(
     ref_map = lens_truth(system, sensor, object_distance_mm=ref)
     top = min(float(m.field_rad[-1]) for m in [*maps, ref_map])
     keep = field <= top
+    own = np.full(len(pts), np.nan)
     # image height of every point at every traced distance, then linear in 1/D
     h = np.array([np.interp(field[keep], m.field_rad, m.height_px) for m in maps])
     if len(inv) > 1:
         order = np.argsort(inv)
-        own = np.array(
-            [np.interp(1 / d, inv[order], h[order, j]) for j, d in enumerate(dist[keep])]
-        )
+        own[keep] = [np.interp(1 / d, inv[order], h[order, j]) for j, d in enumerate(dist[keep])]
     else:
-        own = h[0]
-    shift = np.abs(own - np.interp(field[keep], ref_map.field_rad, ref_map.height_px))
-    if shift.size == 0:
-        return NonCentrality(0.0, 0.0, ref, (near, far))
-    return NonCentrality(float(shift.max()), float(np.sqrt(np.mean(shift**2))), ref, (near, far))
+        own[keep] = h[0]
+    reference = np.interp(field, ref_map.field_rad, ref_map.height_px)
+    return _OwnHeights(own, reference, keep, ref, near, far, ref_map)
+
+
+def own_distance_pixels(
+    system: OpticalSystem,
+    sensor: SensorModel,
+    points_cam_mm: np.ndarray,
+    *,
+    distances: int = 5,
+) -> np.ndarray:
+    """Pixels (N, 2) where the lens images scene points through chief rays from their own distance.
+
+    As :func:`non_centrality` interpolates them (the chief-ray map at ``distances``
+    distances over the points' range, linear in 1/D), each along its azimuth about
+    the principal point; NaN beyond the field. The same points through one central
+    mapping are ``lens_truth(..., object_distance_mm=D).pixels_of_points``.
+    """
+    pts = np.asarray(points_cam_mm, dtype=float).reshape(-1, 3)
+    heights = _own_distance_heights(system, sensor, pts, distances)
+    rho = np.hypot(pts[:, 0], pts[:, 1])
+    safe = np.where(rho > 0, rho, 1.0)
+    c = np.where(rho > 0, pts[:, 0] / safe, 0.0)
+    s = np.where(rho > 0, pts[:, 1] / safe, 0.0)
+    cu, cv = heights.reference_map.principal_point_px
+    return np.stack([cu + heights.own * c, cv + heights.own * s], axis=-1)

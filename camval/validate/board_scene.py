@@ -33,6 +33,7 @@ from camval.validate.camera_choice import (
     held_zero_terms,
 )
 from camval.validate.compare import CameraIntrinsics
+from camval.validate.view_bias import predicted_non_central_bias
 from camval.validate.view_design import CORNER_NOISE_PX, DRAWN_VIEWS, ViewPlan, design_views
 
 __all__ = [
@@ -61,7 +62,10 @@ AUTO_TARGETS = tuple(name for tier in AUTO_TIERS for name in tier)
 BOARD_FILLS = (0.55, 0.8)
 """Fractions of the frame a board spans at its nominal distance, tried in order:
 a nearer board's views have more perspective, which fixes the focal length and
-the principal point (a 50 mm lens's principal-point σ halves from 0.55 to 0.8)."""
+the principal point (a 50 mm lens's principal-point σ halves from 0.55 to 0.8).
+Farther boards were tried too and left out: where the lens's pupil moves, its
+non-centrality's bias of the focal length barely falls with distance (the
+fisheye's: 0.18 % at 0.86 m, 0.15 % at 1.2 m and 1.7 m), while the noise σ grows."""
 
 MIN_SQUARE_PX = 40.0
 """Smallest square a board's views should image, px: below about 40 px a square the
@@ -283,6 +287,8 @@ def designed_views(
             corner_noise_px=corner_noise_px,
         )
         poses = list(plan.poses)
+        bias = predicted_non_central_bias(system, sensor, scene.board, poses, chosen, held, truth)
+        plan = plan.with_bias(bias)
     pts = np.concatenate([q.to_cam(scene.board.corners_mm) for q in poses])
     return replace(scene, poses=poses, nc=non_centrality(system, sensor, pts)), plan
 

@@ -27,10 +27,14 @@ import numpy as np
 
 from camval.calibrate.results import CalibrationResult
 from camval.calibrate.robust import calibrate_once
+from camval.detect.checkerboard import Detection
+from camval.sensor.spec import SensorModel
 from camval.targets.definitions import Checkerboard
-from camval.trace.mapping import LensTruth
+from camval.targets.poses import Pose
+from camval.trace.mapping import LensTruth, own_distance_pixels
+from camval.trace.system import OpticalSystem
 
-__all__ = ["non_central_bias"]
+__all__ = ["non_central_bias", "predicted_non_central_bias"]
 
 
 def non_central_bias(
@@ -81,14 +85,62 @@ def non_central_bias(
             return {}
         chief.append(replace(d, corners_px=own))
         central.append(replace(d, corners_px=mapped))
+    family = (calibration.camera_model, tuple(calibration.held_zero))
+    return _bias_between(chief, central, board, family, calibration.image_size, truth, solver)
+
+
+def predicted_non_central_bias(
+    system: OpticalSystem,
+    sensor: SensorModel,
+    board: Checkerboard,
+    poses: list[Pose],
+    camera_model: str,
+    held_zero: tuple[str, ...],
+    truth: LensTruth,
+) -> dict[str, float]:
+    """Return :func:`non_central_bias` of board poses before anything is rendered.
+
+    The corners' chief-ray pixels at their own distance come from the chief-ray
+    map traced over the poses' distances
+    (:func:`camval.trace.mapping.own_distance_pixels`); both sets are
+    calibrated by OpenCV as ``camera_model`` with ``held_zero`` held.
+    """
+    if camera_model == "omnidir":
+        return {}
+    pts = [q.to_cam(board.corners_mm) for q in poses]
+    own = own_distance_pixels(system, sensor, np.concatenate(pts))
+    own_views = np.split(own, np.cumsum([len(p) for p in pts])[:-1])
+    ids = np.arange(len(board.corners_mm))
+    size = (sensor.width_px, sensor.height_px)
+    chief, central = [], []
+    for k, (p, o) in enumerate(zip(pts, own_views, strict=True)):
+        c = truth.pixels_of_points(p)
+        if not (np.isfinite(o).all() and np.isfinite(c).all()):
+            return {}
+        chief.append(Detection(f"v{k}", True, o, ids, "", size))
+        central.append(Detection(f"v{k}", True, c, ids, "", size))
+    return _bias_between(chief, central, board, (camera_model, held_zero), size, truth, "opencv")
+
+
+def _bias_between(
+    chief: list[Any],
+    central: list[Any],
+    board: Checkerboard,
+    family: tuple[str, tuple[str, ...]],
+    image_size: tuple[int, int],
+    truth: LensTruth,
+    solver: str,
+) -> dict[str, float]:
+    """Calibrate both corner sets alike; return how far their focal lengths and centres differ."""
+    camera_model, held_zero = family
     a, b = (
         calibrate_once(
             views,
             board.corners_mm,
-            calibration.image_size,
-            camera_model=calibration.camera_model,
+            tuple(image_size),
+            camera_model=camera_model,
             solver=solver,
-            held_zero=calibration.held_zero,
+            held_zero=held_zero,
         )
         for views in (chief, central)
     )

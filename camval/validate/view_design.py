@@ -25,7 +25,7 @@ says what would resolve it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -90,6 +90,11 @@ class PredictedComparison:
         the count asked for).
     most_views : int
         That count.
+    bias : float
+        The truth's own uncertainty for the chosen views, same unit: what the
+        boards' spread in distance alone moves the comparison by
+        (:func:`camval.validate.view_bias.predicted_non_central_bias`); more
+        views of the same design do not lower it.
     """
 
     name: str
@@ -97,28 +102,49 @@ class PredictedComparison:
     tolerance: float
     sigma_at_most: float
     most_views: int
+    bias: float = 0.0
 
     @property
     def ratio(self) -> float:
-        """``σ / (tolerance / 3)``: at most 1 resolves."""
-        return self.sigma / (self.tolerance / 3) if self.tolerance > 0 else math.inf
+        """``hypot(σ, bias) / (tolerance / 3)``: at most 1 resolves."""
+        if self.tolerance <= 0:
+            return math.inf
+        return math.hypot(self.sigma, self.bias) / (self.tolerance / 3)
 
     @property
-    def views_to_resolve(self) -> int:
-        """Views like the most the design takes that would resolve it (σ falls as 1/√views)."""
-        return math.ceil(self.most_views * (3 * self.sigma_at_most / self.tolerance) ** 2)
+    def views_to_resolve(self) -> int | None:
+        """Views like the most the design takes that would resolve it (σ falls as 1/√views).
+
+        None where the bias alone exceeds a third of the tolerance.
+        """
+        room = (self.tolerance / 3) ** 2 - self.bias**2
+        if room <= 0:
+            return None
+        return math.ceil(self.most_views * self.sigma_at_most**2 / room)
 
     def remedy(self) -> str:
         """Say what the design predicts for this comparison and what would resolve it."""
-        return (
+        text = (
             f"predicted σ {self.sigma:.3g} with these views, {self.sigma_at_most:.3g} with "
-            f"{self.most_views}, against {self.tolerance / 3:.3g} (a third of its tolerance), "
-            f"about {self.views_to_resolve} views to resolve"
+            f"{self.most_views}, against {self.tolerance / 3:.3g} (a third of its tolerance)"
         )
+        if self.bias > 0.1 * self.tolerance / 3:
+            text += (
+                f", {self.bias:.2g} of it the boards' spread in distance (the lens is not central)"
+            )
+        needed = self.views_to_resolve
+        if needed is None:
+            return text + "; more views of this design do not lower that part"
+        return text + f", about {needed} views to resolve"
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form."""
-        return {"name": self.name, "sigma": self.sigma, "tolerance": self.tolerance}
+        return {
+            "name": self.name,
+            "sigma": self.sigma,
+            "bias": self.bias,
+            "tolerance": self.tolerance,
+        }
 
 
 @dataclass(frozen=True)
@@ -157,6 +183,11 @@ class ViewPlan:
             "; ".join(parts) + " (a board with more corners, or more perspective than the "
             "lens's field gives, would need fewer)"
         )
+
+    def with_bias(self, bias: dict[str, float]) -> ViewPlan:
+        """Return the plan with each named comparison's bias (its unit) set."""
+        predicted = tuple(replace(p, bias=bias.get(p.name, p.bias)) for p in self.predicted)
+        return replace(self, predicted=predicted)
 
     def unresolved(self, name: str) -> PredictedComparison | None:
         """Return the named comparison's prediction where these views leave it unresolved."""

@@ -67,6 +67,10 @@ def test_double_gauss_passes_with_defaults(dgauss_default):
         resolved = c.noise_sigma is None or c.noise_sigma <= c.tolerance / 3
         assert c.verdict == ("pass" if resolved else "inconclusive"), (c.name, c.detail)
     assert r.verdict == ("pass" if set(verdicts.values()) == {"pass"} else "inconclusive")
+    # the designed board and views resolve every comparison: the 9 x 6 board's
+    # views leave the principal point unresolved (σ 1 px with 40 of them)
+    assert r.verdict == "pass", {c.name: c.detail for c in r.comparisons if not c.passed}
+    assert (r.settings["target"], r.settings["board_fill"]) == ("checkerboard_21x14_20mm", 0.8)
     names = {c.name for c in r.comparisons}
     assert {
         "focal_length_fx",
@@ -87,21 +91,24 @@ def test_double_gauss_passes_with_defaults(dgauss_default):
 
 
 @pytest.mark.slow
-def test_telephoto_says_what_its_views_cannot_resolve():
-    """The telephoto's boards fix its focal length to ~0.2 %: its mapping comparisons say so."""
+def test_telephoto_resolves_all_but_its_principal_point():
+    """A 3° field: the principal point is nearly a rotation of the camera; the rest resolves."""
     r = validate("telephoto.250mm")
     by = {c.name: c for c in r.comparisons}
     assert not [n for n, c in by.items() if c.verdict == "fail"]
     assert r.verdict == "inconclusive" and r.exit_code == 3
+    assert (r.settings["target"], r.settings["board_fill"]) == ("checkerboard_21x14_20mm", 0.8)
+    pp = by["principal_point"]
+    # the tolerance as asked; σ over a third of it: inconclusive, with what would resolve it
+    assert pp.tolerance == DEFAULT_TOLERANCES["principal_point_px"][0]
+    assert pp.noise_sigma > pp.tolerance / 3 and pp.verdict == "inconclusive", pp.detail
+    assert "view design: predicted σ" in pp.detail and "views to resolve" in pp.detail
+    assert all(c.verdict == "pass" for n, c in by.items() if n != "principal_point"), {
+        n: c.detail for n, c in by.items() if not c.passed
+    }
     f_px = r.settings["f_eq_mm"] / r.settings["pixel_pitch_mm"]
     corner_px = 0.5 * math.hypot(*r.settings["image_size"])
     fx_sigma_px = by["focal_length_fx"].noise_sigma / 100 * f_px
-    for name in ("distortion_mapping_rms", "projection_difference_rms"):
-        c = by[name]
-        # the tolerance as asked; σ over a third of it: inconclusive, with the reason
-        assert c.tolerance == DEFAULT_TOLERANCES[f"{name}_px"][0]
-        assert c.noise_sigma > c.tolerance / 3 and c.verdict == "inconclusive", c.detail
-        assert f"σ {c.noise_sigma:.3g} px" in c.detail
     # the mapping's spread at the corner is at least the focal length's share of it
     assert by["distortion_mapping_max"].noise_sigma >= 0.9 * fx_sigma_px * corner_px / f_px
     # and the σ is what these views and this noise give, not overstated: the view

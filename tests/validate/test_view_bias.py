@@ -17,14 +17,17 @@ import pytest
 from camval.calibrate.opencv import CameraIntrinsics
 from camval.calibrate.robust import calibrate_once
 from camval.detect.checkerboard import Detection
+from camval.models import make_model
 from camval.optics import load_lens
+from camval.render.frames import lens_from_cam, pixel_from_film
+from camval.render.truth import image_points
 from camval.sensor.spec import SensorModel
-from camval.trace.mapping import lens_truth
+from camval.trace.mapping import lens_truth, own_distance_pixels
 from camval.trace.system import optical_system
 from camval.validate.board_scene import AUTO_TIERS, CANDIDATE_VIEWS, _choose_board
 from camval.validate.comparisons import model_comparisons
 from camval.validate.tolerances import load_tolerances
-from camval.validate.view_bias import non_central_bias
+from camval.validate.view_bias import non_central_bias, predicted_non_central_bias
 
 SENSOR = SensorModel(width_px=1280, height_px=960, pixel_pitch_um=20.0)
 SIZE = (1280, 960)
@@ -115,3 +118,61 @@ def test_the_truth_sigma_joins_the_comparisons():
     # the principal point's σ now exceeds a third of its tolerance: no longer a pass
     assert plain["principal_point"].verdict == "pass"
     assert got["principal_point"].verdict == "inconclusive"
+
+
+def _traced_chief_px(system, points_cam):
+    """The chief rays' pixels, traced point by point as the renderer traces them."""
+    model = make_model("geometric", system, max_film_radius_mm=SENSOR.half_diagonal_mm * 1.001)
+    pts = lens_from_cam(points_cam, system.paraxial.entrance_pupil_z_mm)
+    chief_mm, _, _ = image_points(model, pts, pupil_grid=3)
+    return pixel_from_film(chief_mm, SENSOR)
+
+
+def test_own_distance_pixels_are_the_traced_chief_rays():
+    # the fisheye, whose pupil moves 3.3 mm over its field: the interpolation in 1/D
+    # between five traced distances against each corner traced at its own
+    system = optical_system(load_lens("fisheye.10mm"), f_number=8.0)
+    scene = _choose_board(system, AUTO_TIERS[0], SENSOR, 6, True, 0, 0.8)
+    pts = np.concatenate([q.to_cam(scene.board.corners_mm) for q in scene.poses])
+    own = own_distance_pixels(scene.system, SENSOR, pts)
+    traced = _traced_chief_px(scene.system, pts)
+    ref = scene.nc.reference_distance_mm
+    central = lens_truth(scene.system, SENSOR, object_distance_mm=ref).pixels_of_points(pts)
+    err = np.hypot(*(own - traced).T)
+    shift = np.hypot(*(central - traced).T)
+    # measured: interpolation 0.0005 px at most, against the 0.77 px the central map is off
+    assert err.max() < 0.02 and shift.max() > 10 * err.max(), (err.max(), shift.max())
+
+
+def test_the_predicted_bias_is_the_rendered_one():
+    # without rendering, the prediction of the views' bias; against the bias of the
+    # same views' traced chief rays (what validate measures on its renders)
+    scene, truth = _scene()
+    poses = scene.poses[:10]
+    board = scene.board
+    predicted = predicted_non_central_bias(
+        scene.system, SENSOR, board, poses, "pinhole5", ("p1", "p2", "k3"), truth
+    )
+    dets, rendered = [], []
+    for k, q in enumerate(poses):
+        chief = _traced_chief_px(scene.system, q.to_cam(board.corners_mm))
+        dets.append(Detection(f"v{k}", True, chief, np.arange(len(chief)), "", SIZE))
+        rendered.append(SimpleNamespace(pose=q, corners_chief_px=chief))
+    cal = calibrate_once(dets, board.corners_mm, SIZE, held_zero=("p1", "p2", "k3"))
+    measured = non_central_bias(dets, rendered, board, cal, truth, "opencv")
+    assert measured["focal_length_fx"] > 0.01  # the double-Gauss's: 0.03 %
+    for name in measured:
+        assert predicted[name] == pytest.approx(measured[name], rel=0.1, abs=1e-3), name
+
+
+def test_a_bias_more_views_cannot_lower_is_said():
+    from camval.validate.view_design import PredictedComparison
+
+    p = PredictedComparison("focal_length_fx", 0.05, 0.5, 0.02, 40, bias=0.18)
+    assert p.ratio == pytest.approx(np.hypot(0.05, 0.18) / (0.5 / 3))
+    assert p.views_to_resolve is None
+    assert "more views of this design do not lower that part" in p.remedy()
+    assert "0.18 of it the boards' spread in distance" in p.remedy()
+    q = PredictedComparison("focal_length_fx", 0.3, 0.5, 0.2, 40, bias=0.1)
+    # σ² falls as 1/views, the bias stays: 40 (0.2² / ((0.5/3)² - 0.1²)) views
+    assert q.views_to_resolve == int(np.ceil(40 * 0.04 / ((0.5 / 3) ** 2 - 0.01)))
