@@ -117,6 +117,9 @@ def validate(
     LensValidation
         Every comparison with its tolerance and verdict, and the plot data.
     """
+    if model == "auto" and tolerance_px is None:
+        # checked before the views are designed: that takes seconds
+        raise CamvalError("--model auto needs a tolerance: give tolerance_px (--tolerance-px T)")
     p = lens if isinstance(lens, Prescription) else load_lens(lens)
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     tol = load_tolerances(tolerances, p.name)

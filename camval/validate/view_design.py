@@ -317,7 +317,8 @@ def design_views(
     -------
     ViewPlan
     """
-    want = views if views is not None else max_views
+    # choosing the count, no more than the candidates hold
+    want = views if views is not None else min(max_views, len(candidates))
     if want < 1 or want > len(candidates):
         raise CamvalError(
             f"cannot choose {want} views from {len(candidates)} candidate poses: "

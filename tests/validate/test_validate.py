@@ -370,11 +370,21 @@ def test_fisheye_with_a_pinhole_model_fails():
 
 
 @pytest.mark.slow
-def test_fisheye_passes_with_auto():
-    """The shipped fisheye with the defaults: auto picks the angle-based model and the large board."""
+def test_fisheye_with_auto_fails_nothing_and_leaves_its_focal_length_undecided():
+    """The shipped fisheye with the defaults: auto picks the angle-based model and the large board.
+
+    Its entrance pupil moves 3.3 mm over the field, and boards at 0.6-0.9 m bias a
+    central model's focal length by 0.18 %: within the 0.5 % tolerance, but more
+    than a third of it, so its focal lengths are inconclusive and say why.
+    """
     r = validate("fisheye.10mm")
-    failed = {c.name: c.value for c in r.comparisons if not c.passed}
-    assert r.passed, failed
+    by = {c.name: c for c in r.comparisons}
+    undecided = {n for n, c in by.items() if c.verdict != "pass"}
+    assert undecided == {"focal_length_fx", "focal_length_fy"}, undecided
+    for name in undecided:
+        c = by[name]
+        assert c.verdict == "inconclusive" and c.value <= c.tolerance
+        assert "boards' spread in distance alone" in c.detail
     assert r.settings["camera_model"] == "fisheye"
     # the 20 mm board's squares would image at 20 px where a central model holds
     assert r.settings["target"] == "checkerboard_9x6_60mm"

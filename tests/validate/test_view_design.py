@@ -184,3 +184,10 @@ def test_candidates_the_lens_images_partly_outside_the_frame_are_left_out() -> N
         shift = np.zeros((4, 4))
         shift[0, 3] = 5000.0
         _imaged_whole(cam, scene.board, [Pose(q.T_cam_board + shift) for q in scene.poses[:3]])
+
+
+def test_a_pool_smaller_than_the_most_views_is_chosen_from_whole():
+    scene, cam, truth, tol, held = _scene()
+    few = list(scene.poses[:20])
+    plan = design_views(cam, truth, SENSOR, scene.board, few, tol, held_zero=held)
+    assert len(plan.poses) <= 20 and {p.most_views for p in plan.predicted} == {20}
