@@ -34,7 +34,9 @@ from camval.validate.board_scene import (
     MIN_SQUARE_PX,
     _choose_board,
     _imaged_whole,
+    calibrated_family,
     design_scene,
+    designed_views,
 )
 from camval.validate.camera_choice import choose_camera_model, held_zero_terms
 from camval.validate.tolerances import load_tolerances
@@ -191,3 +193,21 @@ def test_a_pool_smaller_than_the_most_views_is_chosen_from_whole():
     few = list(scene.poses[:20])
     plan = design_views(cam, truth, SENSOR, scene.board, few, tol, held_zero=held)
     assert len(plan.poses) <= 20 and {p.most_views for p in plan.predicted} == {20}
+
+
+def test_a_bias_the_views_give_is_in_the_plan():
+    # the fisheye's pupil moves 3.3 mm over its field: its focal length's σ from
+    # noise is 0.07 %, the views' own bias 0.18 %, so no count of them resolves it
+    p = load_lens("fisheye.10mm")
+    tol = load_tolerances(None, p.name)
+    scene = _choose_board(
+        optical_system(p, f_number=8.0), AUTO_TIERS[0], SENSOR, CANDIDATE_VIEWS, True, 0, 0.8
+    )
+    chosen, _, table, held = calibrated_family(
+        scene.system, SENSOR, "auto", "opencv", scene.nc.reference_distance_mm
+    )
+    _, plan = designed_views(scene, SENSOR, tol, chosen, table, held, None)
+    fx = plan.unresolved("focal_length_fx")
+    assert fx is not None and fx.bias > 0.1 > fx.sigma and fx.views_to_resolve is None
+    assert "more views of this design do not lower that part" in plan.advice
+    assert plan.unresolved("distortion_mapping_rms") is None
