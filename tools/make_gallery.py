@@ -261,8 +261,8 @@ def make_report(out: Path, numbers: dict, lens: str = "dgauss.50mm") -> None:
         img.load()
     # the verdict and the comparison table: the top of the page
     # the page's column: 1100 px wide and centred, plus its 1em padding
-    img = img.crop((70, 0, 1210, 1300))
-    img = img.resize((848, 967), Image.Resampling.LANCZOS)
+    img = img.crop((70, 0, 1210, 1000))
+    img = img.resize((848, 744), Image.Resampling.LANCZOS)
     _save_png(img, out / "report.png", colors=96)
     comparisons = doc["lenses"][0]["comparisons"]
     numbers["report"] = {

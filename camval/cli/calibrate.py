@@ -6,14 +6,33 @@ import argparse
 from typing import Any
 
 from camval.cli._output import dumps_json
+from camval.cli.render import parse_size
 
 __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add the ``calibrate`` and ``vignetting`` commands."""
-    p = sub.add_parser("calibrate", help="calibrate a camera from board images")
-    p.add_argument("images", nargs="+", metavar="IMAGES")
+    p = sub.add_parser(
+        "calibrate", help="calibrate a camera from board images, or from corners found elsewhere"
+    )
+    p.add_argument(
+        "images", nargs="*", metavar="IMAGES", help="board images (or give --corners instead)"
+    )
+    p.add_argument(
+        "--corners",
+        default=None,
+        metavar="FILE",
+        help="corners found elsewhere instead of images: a mrgingham / mrcal corners.vnl "
+        "(with --size) or the detections.json camval calibrate writes",
+    )
+    p.add_argument(
+        "--size",
+        type=parse_size,
+        default=None,
+        metavar="WxH",
+        help="image size, px, of the images the --corners were found in (a corners.vnl has none)",
+    )
     p.add_argument("--target", required=True, help="shipped target name or a target .toml")
     p.add_argument(
         "--camera-model",
@@ -64,7 +83,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "-o", "--output", required=True, metavar="OUT", help="folder for calibration.yaml and .json"
     )
     p.set_defaults(run=_calibrate)
+    _add_vignetting(sub)
 
+
+def _add_vignetting(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``vignetting``."""
     p = sub.add_parser("vignetting", help="fit the vignetting falloff of flat-field images")
     p.add_argument("images", nargs="+", metavar="IMAGES")
     p.add_argument(
@@ -87,7 +110,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from camval.calibrate.opencv import CameraIntrinsics, InitialIntrinsics
     from camval.calibrate.projection_uncertainty import uncertainty_or_none
     from camval.calibrate.robust import calibrate_robust
-    from camval.detect.images import detect_in_images
+    from camval.detect.corner_files import DETECTIONS_NAME, write_detections
     from camval.errors import CamvalError
     from camval.models.camera_export import export_camera, read_camera
     from camval.targets.definitions import load_target
@@ -101,9 +124,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     for fmt in formats:
         _check_exportable(fmt, model)
     target = load_target(args.target)
-    detections, size = detect_in_images(
-        args.images, target, method=args.detector, progress=not args.json
-    )
+    detections, size = _detections(args, target)
     guess = None
     if guess_file is not None:
         cam = guess_file.camera
@@ -127,41 +148,73 @@ def _calibrate(args: argparse.Namespace) -> int:
     pitch = None if args.pixel_um is None else args.pixel_um / 1000.0
     if guess_file is not None:
         extra["guess"] = guess_file.as_dict()
+    if args.corners is not None:
+        extra["corners_file"] = str(args.corners)
     yaml_path, json_path = write_calibration(
         result, Path(args.output), pixel_pitch_mm=pitch, extra=extra
+    )
+    detections_path = write_detections(
+        Path(args.output) / DETECTIONS_NAME, detections, target, size
     )
     cam = CameraIntrinsics(result.camera_model, result.K, result.dist, size, result.xi)
     exported = [
         export_camera(cam, size, fmt, Path(args.output) / _EXPORT_NAMES[fmt], pitch).path
         for fmt in formats
     ]
+    written = [yaml_path, json_path, detections_path, *exported]
     if args.json:
         print(dumps_json({**result.as_dict(), **extra}))
     else:
-        found = sum(v.found for v in result.views)
-        print(
-            f"{result.camera_model} ({result.solver}): fx {result.fx:.3f} fy {result.fy:.3f} cx {result.cx:.3f} "
-            f"cy {result.cy:.3f} px, RMS {result.rms_px:.4f} px, {found}/{len(result.views)} views"
-        )
-        for v in result.views:
-            if not v.found or (v.outlier and v.rms_px is not None):
-                print(f"  {v.image}: {v.reason}")
-        for note in result.notes:
-            print(f"  {note}")
-        if result.board_warp_mm is not None:
-            print(_warp_line(result))
-        if uncertainty is not None:
-            print(uncertainty.summary())
-        if args.cross_validate:
-            cvd = extra["cross_validation"]
-            print(
-                f"cross-validation ({len(cvd['views_a'])} + {len(cvd['views_b'])} views, seed "
-                f"{args.seed}): the halves' models differ by {cvd['rms_px']:.3f} px RMS, "
-                f"{cvd['max_px']:.3f} px max; their covariances predict {cvd['predicted_rms_px']:.3f} px RMS"
-            )
-            print(_cross_validation_line(cvd))
-        print(f"Wrote {', '.join(str(q) for q in [yaml_path, json_path, *exported])}")
+        _print_calibration(result, extra, uncertainty, args.seed, written)
     return 0
+
+
+def _print_calibration(
+    result: Any, extra: dict[str, Any], uncertainty: Any, seed: int, written: list[Any]
+) -> None:
+    """Print the calibration's summary: intrinsics, views left out, uncertainty, files."""
+    found = sum(v.found for v in result.views)
+    print(
+        f"{result.camera_model} ({result.solver}): fx {result.fx:.3f} fy {result.fy:.3f} cx {result.cx:.3f} "
+        f"cy {result.cy:.3f} px, RMS {result.rms_px:.4f} px, {found}/{len(result.views)} views"
+    )
+    for v in result.views:
+        if not v.found or (v.outlier and v.rms_px is not None):
+            print(f"  {v.image}: {v.reason}")
+    for note in result.notes:
+        print(f"  {note}")
+    if result.board_warp_mm is not None:
+        print(_warp_line(result))
+    if uncertainty is not None:
+        print(uncertainty.summary())
+    if "cross_validation" in extra:
+        cvd = extra["cross_validation"]
+        print(
+            f"cross-validation ({len(cvd['views_a'])} + {len(cvd['views_b'])} views, seed "
+            f"{seed}): the halves' models differ by {cvd['rms_px']:.3f} px RMS, "
+            f"{cvd['max_px']:.3f} px max; their covariances predict {cvd['predicted_rms_px']:.3f} px RMS"
+        )
+        print(_cross_validation_line(cvd))
+    print(f"Wrote {', '.join(str(q) for q in written)}")
+
+
+def _detections(args: argparse.Namespace, target: Any) -> tuple[list[Any], tuple[int, int]]:
+    """Find the board in the images, or read the corners file: exactly one of them."""
+    from camval.detect.corner_files import read_corners
+    from camval.detect.images import detect_in_images
+    from camval.errors import CamvalError
+
+    if args.corners is not None:
+        if args.images:
+            raise CamvalError("give board images or --corners FILE, not both")
+        return read_corners(args.corners, target, args.size)
+    if not args.images:
+        raise CamvalError(
+            "give board images, or --corners FILE (with --size WxH for a corners.vnl)"
+        )
+    if args.size is not None:
+        raise CamvalError("--size is for --corners: images carry their own size")
+    return detect_in_images(args.images, target, method=args.detector, progress=not args.json)
 
 
 def _cross_validation_line(cvd: dict[str, Any]) -> str:

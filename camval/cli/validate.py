@@ -154,7 +154,21 @@ def _add_compare_real(sub: argparse._SubParsersAction) -> None:  # type: ignore[
         "compare-real", help="calibrate real captures and compare them with the lens"
     )
     p.add_argument("lens", metavar="LENS")
-    p.add_argument("--images", required=True, metavar="DIR")
+    p.add_argument("--images", default=None, metavar="DIR", help="folder of board captures")
+    p.add_argument(
+        "--corners",
+        default=None,
+        metavar="FILE",
+        help="corners found elsewhere instead of --images: a mrgingham / mrcal corners.vnl "
+        "(with --size) or the detections.json camval calibrate writes",
+    )
+    p.add_argument(
+        "--size",
+        type=parse_size,
+        default=None,
+        metavar="WxH",
+        help="image size, px, of the images the --corners were found in",
+    )
     p.add_argument("--flatfield", default=None, metavar="DIR")
     p.add_argument("--target", required=True)
     p.add_argument("--pixel-um", type=float, required=True)
@@ -475,11 +489,15 @@ def _compare_real(args: argparse.Namespace) -> int:
             raise CamvalError(f"{d}: no images (PNG, TIFF, JPEG, .npy, RAW) in this folder")
         return found
 
+    if (args.images is None) == (args.corners is None):
+        raise CamvalError("give --images DIR or --corners FILE, one of them")
     r = compare_real(
         args.lens,
-        files(args.images),
+        files(args.images) if args.images else None,
         target=args.target,
         pixel_um=args.pixel_um,
+        corners=args.corners,
+        size=args.size,
         flatfield=files(args.flatfield) if args.flatfield else None,
         camera_model=args.camera_model,
         solver=args.solver,

@@ -372,10 +372,12 @@ def check_model(
 
 def compare_real(
     lens: str | Path | Prescription,
-    images: list[str | Path],
+    images: list[str | Path] | None = None,
     *,
     target: str,
     pixel_um: float,
+    corners: str | Path | None = None,
+    size: tuple[int, int] | None = None,
     flatfield: list[str | Path] | None = None,
     camera_model: str = "auto",
     solver: str = "opencv",
@@ -387,10 +389,16 @@ def compare_real(
 
     Parameters
     ----------
-    images : list of paths
-        Board captures (JPEG, PNG, TIFF, RAW).
+    images : list of paths, optional
+        Board captures (JPEG, PNG, TIFF, RAW); or give ``corners``.
     pixel_um : float
         The camera's pixel pitch.
+    corners : path, optional
+        Corners found elsewhere instead of images: a mrgingham / mrcal
+        ``corners.vnl`` (with ``size``) or camval's detections JSON
+        (:func:`camval.detect.corner_files.read_corners`).
+    size : (width, height), optional
+        The images' size, px, for a ``corners.vnl``.
     flatfield : list of paths, optional
         Flat-field captures for the falloff comparison.
     focus_mm, f_number : float, optional
@@ -398,11 +406,17 @@ def compare_real(
     """
     from camval.calibrate.robust import calibrate_robust
     from camval.calibrate.vignetting import read_flat_field
+    from camval.detect.corner_files import read_corners
     from camval.detect.images import detect_in_images
 
+    if (corners is None) == (not images):
+        raise CamvalError("give board images or a corners file (--corners FILE), one of them")
     p = lens if isinstance(lens, Prescription) else load_lens(lens)
     board = load_target(target)
-    dets, size = detect_in_images(images, board)
+    if corners is not None:
+        dets, size = read_corners(corners, board, size)
+    else:
+        dets, size = detect_in_images(list(images or ()), board)
     sensor = SensorModel(width_px=size[0], height_px=size[1], pixel_pitch_um=pixel_um)
     system = optical_system(p, focus_mm=focus_mm, f_number=f_number)
     par = system.paraxial
@@ -423,7 +437,7 @@ def compare_real(
         covariance_or_none(cal, dets, board.corners_mm),
     )
     comps.append(reprojection_comparison(cal, tol))
-    data["thumbnails"] = _capture_thumbnails(images, dets)
+    data["thumbnails"] = _capture_thumbnails(images, dets) if images else []
     if flatfield:
         flats = [read_flat_field(str(f)) for f in flatfield]
         fall = fit_vignetting(flats)
@@ -438,7 +452,10 @@ def compare_real(
     data.update(uncertainty_data(cal, dets, board.corners_mm))
     settings = {
         "lens": _lens_provenance(p),
-        "images": [{"path": str(i), "sha256": _sha256(Path(i))} for i in images],
+        "images": [{"path": str(i), "sha256": _sha256(Path(i))} for i in images or ()],
+        "corners": None
+        if corners is None
+        else {"path": str(corners), "sha256": _sha256(Path(corners))},
         "target": board.name,
         **_camera_model_settings(chosen, why, fit_table),
         "solver": solver,

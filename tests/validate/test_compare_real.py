@@ -240,3 +240,44 @@ def test_compare_real_cli_bad_input(checkerboard_dir, board, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["compare-real", LENS, "--images", str(mixed), "--target", str(board)])
     assert exc.value.code == 2 and "--pixel-um" in capsys.readouterr().err
+
+
+def test_compare_real_takes_corners_found_elsewhere(plain, board, tmp_path, capsys):
+    # plain OpenCV's corners, written as a detections file: camval calibrates them as
+    # OpenCV does (an 8-sigma outlier dropped: within 0.5 % of its fx)
+    from camval.detect.checkerboard import Detection
+    from camval.detect.corner_files import write_detections
+    from camval.targets.definitions import load_target
+
+    dets = [
+        Detection(name, True, c.reshape(-1, 2).astype(float), np.arange(100), "", (640, 480))
+        for name, c in plain["found"].items()
+    ]
+    path = write_detections(tmp_path / "detections.json", dets, load_target(board), (640, 480))
+    r = camval.compare_real(
+        LENS, target=board, pixel_um=PIXEL_UM, corners=path, camera_model="pinhole5"
+    )
+    cal = r.settings["calibration"]
+    assert cal["fx"] == pytest.approx(plain["K"][0, 0], rel=0.005)
+    assert r.settings["images"] == [] and r.settings["corners"]["sha256"]
+    assert r.data["thumbnails"] == []
+    # the CLI, from mrgingham's corners of the same set
+    vnl = ROOT / "tests" / "data" / "corners" / "lifecam_mrgingham.vnl"
+    args = ["--corners", str(vnl), "--size", "640x480", "--target", str(board)]
+    code, out = _compare(tmp_path / "vnl", *args, "--pixel-um", str(PIXEL_UM))
+    assert code in (0, 1, 3) and (out / "report.json").is_file()
+    report = json.loads((out / "report.json").read_text())
+    assert report["lenses"][0]["settings"]["corners"]["path"] == str(vnl)
+    # images and corners together, or neither: refused before any work
+    capsys.readouterr()
+    base = ["compare-real", LENS, "--target", str(board), "--pixel-um", "71"]
+    no = ["-o", str(tmp_path / "no")]
+    assert main([*base, *no]) == 2
+    assert "give --images DIR or --corners FILE, one of them" in capsys.readouterr().err
+    assert main([*base, "--images", str(tmp_path), "--corners", str(vnl), *no]) == 2
+    assert "one of them" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()
+
+
+def _compare(out, *args):
+    return main(["compare-real", LENS, *args, "-o", str(out)]), out
