@@ -483,11 +483,19 @@ def ratio_tail_probability(weights: np.ndarray, ratio: float) -> float:
         Non-negative; those under 1e-12 of the largest are left out.
     ratio : float
         The measured ratio (at least 0).
+
+    Far in the tail, where the oscillating integrals lose their accuracy, the
+    bound ``P(χ²_K ≥ ratio² / max w)`` (the sum is at most ``max w Σ z_i²``) is
+    returned instead once it is under 1e-9: the probability is at most that.
     """
     from scipy.integrate import quad
+    from scipy.stats import chi2
 
     w = np.asarray(weights, dtype=np.float64)
     w = w[w > 1e-12 * w.max()] / w.sum()
+    bound = float(chi2.sf(float(ratio) ** 2 / w.max(), len(w)))
+    if bound < 1e-9:
+        return bound
     b = 0.5 * float(ratio) ** 2
 
     def phase(u: float) -> float:

@@ -36,9 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--target", required=True, help="shipped target name or a target .toml")
     p.add_argument(
         "--camera-model",
-        choices=["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"],
+        choices=["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir", "auto"],
         default=None,
-        help="default: the --guess file's model, else pinhole5",
+        help="default: the --guess file's model, else pinhole5; auto: the family with the "
+        "fewest parameters whose cross-validation agrees with its uncertainty and whose "
+        "residuals show no structure over the image",
     )
     p.add_argument(
         "--guess",
@@ -121,8 +123,13 @@ def _calibrate(args: argparse.Namespace) -> int:
     model = args.camera_model or (
         guess_file.camera.camera_model if guess_file is not None else "pinhole5"
     )
+    if model == "auto" and guess_file is not None:
+        raise CamvalError(
+            "--camera-model auto chooses the family, a --guess starts one: give one of them"
+        )
     for fmt in formats:
-        _check_exportable(fmt, model)
+        if model != "auto":
+            _check_exportable(fmt, model)
     target = load_target(args.target)
     detections, size = _detections(args, target)
     guess = None
@@ -134,9 +141,13 @@ def _calibrate(args: argparse.Namespace) -> int:
                 f"images, these are {size[0]} x {size[1]}: give a guess for this camera"
             )
         guess = InitialIntrinsics(cam.K, cam.dist, cam.xi)
+    extra: dict[str, Any] = {}
+    if model == "auto":
+        choice = _choose_family(args, detections, target, size, options)
+        model = choice["chosen"]
+        extra["camera_model_choice"] = choice
     how = {"camera_model": model, "solver": args.solver, "device": args.device}
     result = calibrate_robust(detections, target.corners_mm, size, guess=guess, **how, **options)
-    extra = {}
     if args.cross_validate:
         from camval.calibrate.crossval import cross_validate
 
@@ -173,6 +184,8 @@ def _print_calibration(
     result: Any, extra: dict[str, Any], uncertainty: Any, seed: int, written: list[Any]
 ) -> None:
     """Print the calibration's summary: intrinsics, views left out, uncertainty, files."""
+    if "camera_model_choice" in extra:
+        _print_choice(extra["camera_model_choice"])
     found = sum(v.found for v in result.views)
     print(
         f"{result.camera_model} ({result.solver}): fx {result.fx:.3f} fy {result.fy:.3f} cx {result.cx:.3f} "
@@ -196,6 +209,47 @@ def _print_calibration(
         )
         print(_cross_validation_line(cvd))
     print(f"Wrote {', '.join(str(q) for q in written)}")
+
+
+def _choose_family(
+    args: argparse.Namespace,
+    detections: list[Any],
+    target: Any,
+    size: tuple[int, int],
+    options: dict[str, Any],
+) -> dict[str, Any]:
+    """``--camera-model auto``: fit the families, return the choice's JSON form."""
+    from camval.calibrate.model_choice import choose_photo_model
+
+    return choose_photo_model(
+        detections,
+        target.corners_mm,
+        size,
+        solver=args.solver,
+        device=args.device,
+        seed=args.seed,
+        **options,
+    ).as_dict()
+
+
+def _print_choice(choice: dict[str, Any]) -> None:
+    """Print ``--camera-model auto``'s table and its choice."""
+
+    def num(v: Any, fmt: str = ".3g") -> str:
+        return "n/a" if v is None else format(v, fmt)
+
+    print(
+        "family        parameters  RMS px  cross-val px  predicted px  verdict       "
+        "structure px  p"
+    )
+    for row in choice["table"]:
+        print(
+            f"{row['name']:13s} {row['parameters']:10d}  {num(row['rms_px']):>6}  "
+            f"{num(row['cross_validation_rms_px']):>12}  {num(row['predicted_rms_px']):>12}  "
+            f"{row['cross_validation_verdict']:12s}  {num(row['structured_residual_px']):>12}  "
+            f"{num(row['structure_p_value'], '.2g')}"
+        )
+    print(f"chosen: {choice['reason']}")
 
 
 def _detections(args: argparse.Namespace, target: Any) -> tuple[list[Any], tuple[int, int]]:

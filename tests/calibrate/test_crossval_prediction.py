@@ -202,6 +202,11 @@ def test_the_ratio_tail_is_the_chi_square_tail_where_the_weights_are_equal():
     draws = np.random.default_rng(0).normal(size=(400_000, len(w))) ** 2 @ w / w.sum()
     for r in (0.5, 1.5, 2.5):
         assert ratio_tail_probability(w, r) == pytest.approx(np.mean(draws >= r * r), abs=3e-3)
+    # far in the tail the bound, without the oscillating integrals' warnings: at
+    # least the one-direction tail, at most 1e-9
+    for r in (8.0, 20.0, 60.0):
+        p = ratio_tail_probability(w, r)
+        assert chi2.sf(r * r / w[0] * w.sum(), 1) <= p <= 1e-9
 
 
 def _comparison(rms, predicted, weights):

@@ -1,0 +1,268 @@
+"""The cheapest camera model the photographs require (``calibrate --camera-model auto``).
+
+The families are fitted in order of their parameter count, and the first is
+chosen whose two tests hold:
+
+- its cross-validation agrees with its predicted uncertainty
+  (:func:`camval.calibrate.crossval.cross_validate`'s verdict is ``pass``: the two
+  halves of the views differ as their covariances predict);
+- its residuals show no structure over the image: the mean residual vector of
+  each cell of an 8 x 6 grid over the image, over the views, is what the views'
+  scatter gives (:func:`residual_structure`).
+
+Where none holds, the family leaving the least structure is taken, and the
+reason says that none held. Every family's figures are in the table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from camval.calibrate.opencv import CalibrationResult
+from camval.calibrate.uncertainty import intrinsic_names_for
+from camval.detect.checkerboard import Detection
+from camval.errors import CamvalError
+
+__all__ = [
+    "AUTO_FAMILIES",
+    "STRUCTURE_GRID",
+    "STRUCTURE_PROBABILITY",
+    "FamilyFit",
+    "ModelChoice",
+    "choose_photo_model",
+    "residual_structure",
+]
+
+AUTO_FAMILIES = ("fisheye", "pinhole5", "rational8", "thinprism12")
+"""The families ``--camera-model auto`` tries, in order of parameter count (8, 9,
+12, 16); the omnidirectional model has no cross-validation."""
+
+STRUCTURE_GRID = (8, 6)
+"""Cells across and down the image whose mean residual vectors are tested."""
+
+STRUCTURE_PROBABILITY = 0.01
+"""Residuals are structured where noise alone gives their cells' means in under this."""
+
+MIN_CELL_VIEWS = 4
+"""Views a cell needs to be tested (its standard error comes from their scatter)."""
+
+
+@dataclass(frozen=True)
+class FamilyFit:
+    """One family's fit and its two tests.
+
+    Attributes
+    ----------
+    name : str
+    parameters : int
+        Its intrinsic parameters.
+    rms_px : float
+        Reprojection RMS of the fit.
+    cross_validation_rms_px, predicted_rms_px : float or None
+        The halves' difference inside the boards' coverage, measured and predicted.
+    cross_validation_verdict : str
+        ``pass``, ``fail`` or ``inconclusive`` (or ``error``).
+    structured_residual_px : float or None
+        RMS of the cells' mean residual vectors beyond what noise gives them, px.
+    structure_p_value : float or None
+        How often noise alone gives cell means this far from zero.
+    error : str
+        Why the family could not be fitted or tested ("" if it was).
+    result : CalibrationResult or None
+    """
+
+    name: str
+    parameters: int
+    rms_px: float | None
+    cross_validation_rms_px: float | None
+    predicted_rms_px: float | None
+    cross_validation_verdict: str
+    structured_residual_px: float | None
+    structure_p_value: float | None
+    error: str = ""
+    result: CalibrationResult | None = field(default=None, repr=False)
+
+    @property
+    def holds(self) -> bool:
+        """Cross-validation passes and the residuals show no structure."""
+        return (
+            self.cross_validation_verdict == "pass"
+            and self.structure_p_value is not None
+            and self.structure_p_value >= STRUCTURE_PROBABILITY
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (a row of ``camera_model_choice.table``)."""
+        return {
+            "name": self.name,
+            "parameters": self.parameters,
+            "rms_px": self.rms_px,
+            "cross_validation_rms_px": self.cross_validation_rms_px,
+            "predicted_rms_px": self.predicted_rms_px,
+            "cross_validation_verdict": self.cross_validation_verdict,
+            "structured_residual_px": self.structured_residual_px,
+            "structure_p_value": self.structure_p_value,
+            "holds": self.holds,
+            "error": self.error,
+        }
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """The family chosen, why, and every family's figures."""
+
+    chosen: str
+    reason: str
+    table: tuple[FamilyFit, ...]
+
+    @property
+    def result(self) -> CalibrationResult:
+        """The chosen family's calibration."""
+        fit = next(f for f in self.table if f.name == self.chosen)
+        assert fit.result is not None
+        return fit.result
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (``camera_model_choice``)."""
+        return {
+            "chosen": self.chosen,
+            "reason": self.reason,
+            "table": [f.as_dict() for f in self.table],
+        }
+
+
+def residual_structure(
+    result: CalibrationResult,
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    grid: tuple[int, int] = STRUCTURE_GRID,
+) -> tuple[float, float]:
+    """Return the residuals' structure over the image: its RMS beyond noise (px) and p-value.
+
+    A model that cannot follow the lens leaves the same residual at the same place
+    in every view; a detector's errors are fields too, but each view's its own
+    (:mod:`camval.calibrate.corner_errors`). So the used corners are binned by
+    where they lie in a ``grid`` grid over the image, each view's mean residual in
+    a cell is one sample, and a cell seen by at least :data:`MIN_CELL_VIEWS`
+    views has the mean ``m`` of its ``K`` samples and, per axis, the standard
+    error ``se`` from their scatter. Each axis's ``m / se`` is a Student t of
+    ``K - 1`` degrees of freedom under no structure; their two-sided
+    probabilities, as χ² of one degree each, sum to the statistic tested against
+    χ² of ``2 C`` (``p_value``). The structure is
+    ``sqrt(Σ K (|m|² - se_x² - se_y²) / Σ K)`` over the cells, 0 where the views'
+    scatter explains it all.
+    """
+    from scipy.stats import chi2, t
+
+    from camval.calibrate.misfit import corner_residuals
+
+    res, pix, view = corner_residuals([(result, detections)], corners_mm)
+    w, h = result.image_size
+    col = np.clip((pix[:, 0] / w * grid[0]).astype(int), 0, grid[0] - 1)
+    row = np.clip((pix[:, 1] / h * grid[1]).astype(int), 0, grid[1] - 1)
+    cell = row * grid[0] + col
+    stat, excess, weight, cells = 0.0, 0.0, 0, 0
+    for c in np.unique(cell):
+        inside = cell == c
+        samples = np.array(
+            [res[inside & (view == v)].mean(axis=0) for v in np.unique(view[inside])]
+        )
+        k = len(samples)
+        if k < MIN_CELL_VIEWS:
+            continue
+        m = samples.mean(axis=0)
+        se2 = samples.var(axis=0, ddof=1) / k
+        if not np.all(se2 > 0):
+            continue
+        p_axis = 2 * t.sf(np.abs(m) / np.sqrt(se2), k - 1)
+        stat += float(np.sum(chi2.isf(np.clip(p_axis, 1e-300, 1.0), 1)))
+        excess += k * float(np.sum(m**2 - se2))
+        weight += k
+        cells += 1
+    if cells == 0:
+        return 0.0, 1.0
+    return math.sqrt(max(excess, 0.0) / weight), float(chi2.sf(stat, 2 * cells))
+
+
+def choose_photo_model(
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    image_size: tuple[int, int],
+    *,
+    solver: str = "opencv",
+    device: str = "cpu",
+    seed: int = 0,
+    board_deformation: bool = False,
+    reject_outliers: bool = False,
+    families: tuple[str, ...] = AUTO_FAMILIES,
+) -> ModelChoice:
+    """Fit each family in order of parameter count; choose the first that holds.
+
+    Parameters are those of :func:`camval.calibrate.robust.calibrate_robust`
+    (and ``seed``, the cross-validation's split). Raises CamvalError where no
+    family can be fitted at all.
+    """
+    from camval.calibrate.crossval import cross_validate
+    from camval.calibrate.robust import calibrate_robust
+
+    how = {
+        "solver": solver,
+        "device": device,
+        "board_deformation": board_deformation,
+        "reject_outliers": reject_outliers,
+    }
+    order = sorted(families, key=lambda f: len(intrinsic_names_for(f, _N_DIST[f])))
+    table = []
+    for name in order:
+        n = len(intrinsic_names_for(name, _N_DIST[name]))
+        try:
+            fit = calibrate_robust(detections, corners_mm, image_size, camera_model=name, **how)
+        except CamvalError as exc:
+            table.append(FamilyFit(name, n, None, None, None, "error", None, None, str(exc)))
+            continue
+        structure, p = residual_structure(fit, detections, corners_mm)
+        try:
+            cv = cross_validate(
+                detections, corners_mm, image_size, camera_model=name, seed=seed, **how
+            )
+            measured, predicted, verdict, error = (
+                cv.covered_rms_px,
+                cv.covered_predicted_rms_px,
+                cv.verdict,
+                "",
+            )
+        except CamvalError as exc:
+            measured, predicted, verdict, error = None, None, "error", str(exc)
+        table.append(
+            FamilyFit(name, n, fit.rms_px, measured, predicted, verdict, structure, p, error, fit)
+        )
+    fitted = [f for f in table if f.result is not None]
+    if not fitted:
+        raise CamvalError(
+            "no camera model family could be fitted: "
+            + "; ".join(f"{f.name}: {f.error}" for f in table)
+        )
+    held = next((f for f in fitted if f.holds), None)
+    if held is not None:
+        before = [f.name for f in table if table.index(f) < table.index(held)]
+        reason = (
+            f"{held.name} ({held.parameters} parameters): the first whose cross-validation "
+            f"agrees with its predicted uncertainty and whose residuals show no structure "
+            f"(p {held.structure_p_value:.2g})"
+            + (f"; {', '.join(before)} did not" if before else "")
+        )
+        return ModelChoice(held.name, reason, tuple(table))
+    least = min(fitted, key=lambda f: f.structured_residual_px or 0.0)
+    reason = (
+        f"no family held (cross-validation passing and residuals without structure); "
+        f"{least.name} leaves the least structure ({least.structured_residual_px:.3g} px): "
+        "the photographs need a richer model, or the data does not hold (see the table)"
+    )
+    return ModelChoice(least.name, reason, tuple(table))
+
+
+_N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4, "omnidir": 4}

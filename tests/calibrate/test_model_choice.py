@@ -1,0 +1,121 @@
+"""``calibrate --camera-model auto``: the cheapest family the photographs require.
+
+The structure test is checked on residuals whose truth is planted: a field every
+view shares (a model that cannot follow the lens leaves one) is seen, a field of
+each view's own (a detector's error) is not; and the choice on the real LifeCam
+set and on a wide fisheye that pinhole5 cannot follow.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from camval.calibrate.model_choice import (
+    STRUCTURE_PROBABILITY,
+    choose_photo_model,
+    residual_structure,
+)
+from camval.calibrate.robust import calibrate_robust
+from camval.cli import main
+from camval.detect.images import detect_in_images
+from camval.targets.definitions import Checkerboard
+from tests.calibrate import crossval_sets as cs
+from tests.conftest import REAL_CAPTURES
+
+LIFECAM = Checkerboard(name="lifecam_10x10", inner_corners=(10, 10), square_size_mm=25.4)
+
+
+def _shared_field(dets, amplitude_px):
+    """Add the same displacement at each image position to every view's corners.
+
+    Three periods across and two down the image: more than a pose, a focal length
+    or a low-order distortion can follow (a smooth field is largely absorbed).
+    """
+    out = []
+    for d in dets:
+        u, v = 2 * np.pi * d.corners_px[:, 0] / 1280, 2 * np.pi * d.corners_px[:, 1] / 960
+        shift = amplitude_px * np.stack(
+            [np.sin(3 * u) * np.sin(2 * v), np.cos(3 * u) * np.sin(2 * v)], 1
+        )
+        out.append(replace(d, corners_px=d.corners_px + shift))
+    return out
+
+
+def _structure(dets):
+    fit = calibrate_robust(dets, cs.BOARD.corners_mm, cs.SIZE)
+    return residual_structure(fit, dets, cs.BOARD.corners_mm)
+
+
+def test_a_field_every_view_shares_is_structure_a_field_of_each_views_own_is_not():
+    # iid noise and a per-view field (0.15 px, 200 px long, the detector-like
+    # errors of test_zscores): no structure; measured p 0.90 and 0.48
+    for dets in (cs.right_model("pinhole5", 0), cs.with_errors(0, cs.VIEW_FIELD)):
+        structure, p = _structure(dets)
+        assert p >= STRUCTURE_PROBABILITY and structure < 0.05, (structure, p)
+    # the same views with a shared field of 0.3 px on top: measured 0.13 px, p 1e-7
+    structure, p = _structure(_shared_field(cs.right_model("pinhole5", 0), 0.3))
+    assert p < STRUCTURE_PROBABILITY and structure > 0.1, (structure, p)
+
+
+def test_auto_takes_the_first_family_that_holds():
+    # a 70° fisheye: pinhole5 cannot follow it (its cross-validation fails); the
+    # fisheye family, with fewer parameters, holds and is taken
+    choice = choose_photo_model(cs.wrong_model(0), cs.BOARD.corners_mm, cs.SIZE)
+    rows = {f.name: f for f in choice.table}
+    assert [f.name for f in choice.table] == ["fisheye", "pinhole5", "rational8", "thinprism12"]
+    assert [f.parameters for f in choice.table] == [8, 9, 12, 16]
+    assert rows["pinhole5"].cross_validation_verdict == "fail" and not rows["pinhole5"].holds
+    assert choice.chosen == "fisheye" and rows["fisheye"].holds
+    assert choice.reason.startswith("fisheye (8 parameters): the first whose")
+    assert choice.result.camera_model == "fisheye"
+
+
+def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
+    images = sorted((REAL_CAPTURES / "lifecam-checkerboard-640x480").glob("*.png"))
+    dets, size = detect_in_images(images, LIFECAM)
+    choice = choose_photo_model(dets, LIFECAM.corners_mm, size)
+    rows = {f.name: f for f in choice.table}
+    # measured: fisheye's halves differ 1.22 px against 0.73 predicted (inconclusive)
+    # and its residuals' cells p 0.022; pinhole5's 0.75 against 0.73, p 0.28
+    assert rows["fisheye"].cross_validation_verdict != "pass"
+    assert choice.chosen == "pinhole5" and choice.reason.endswith("fisheye did not")
+    # the CLI writes the choice and calibrates the chosen family
+    board = tmp_path / "board.toml"
+    board.write_text(
+        'schema = "camval.target/1"\nkind = "checkerboard"\n'
+        "inner_corners = [10, 10]\nsquare_size_mm = 25.4\n"
+    )
+    out = tmp_path / "cal"
+    args = ["calibrate", *map(str, images), "--target", str(board), "--camera-model", "auto"]
+    assert main([*args, "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "chosen: pinhole5 (9 parameters)" in text and "fisheye" in text
+    doc = json.loads((out / "calibration.json").read_text())
+    choice_doc = doc["camera_model_choice"]
+    assert choice_doc["chosen"] == doc["camera_model"] == "pinhole5"
+    assert set(choice_doc["table"][0]) >= {
+        "name",
+        "parameters",
+        "rms_px",
+        "cross_validation_rms_px",
+        "predicted_rms_px",
+        "structured_residual_px",
+    }
+    # auto chooses the family; a guess fixes one
+    guess = out / "calibration.yaml"
+    assert main([*args, "--guess", str(guess), "-o", str(tmp_path / "no")]) == 2
+    assert "give one of them" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("seed", [1])
+def test_every_family_is_in_the_table_even_where_none_holds(seed):
+    # a shared field of 0.5 px no family can follow: none holds; the least structured is taken
+    dets = _shared_field(cs.right_model("pinhole5", seed), 0.5)
+    choice = choose_photo_model(dets, cs.BOARD.corners_mm, cs.SIZE)
+    assert not any(f.holds for f in choice.table) and len(choice.table) == 4
+    least = min(choice.table, key=lambda f: f.structured_residual_px)
+    assert choice.chosen == least.name and choice.reason.startswith("no family held")
