@@ -66,3 +66,23 @@ def tiny_render_args(out_dir: Path, lens: str = "dgauss.50mm") -> list[str]:
         str(out_dir),
         "--quiet",
     ]
+
+
+def system_mrcal(code: str) -> str:
+    """Run ``code`` under the system Python with Debian's python3-mrcal; return its stdout.
+
+    Skips the test where mrcal is not installed, unless ``CAMVAL_REQUIRE_MRCAL`` is
+    set (``.ci/run`` sets it, having installed it): then a missing mrcal fails.
+    """
+    import os
+    import subprocess
+
+    import pytest
+
+    run = subprocess.run(["/usr/bin/python3", "-c", code], capture_output=True, text=True)
+    if run.returncode != 0 and "No module named 'mrcal'" in run.stderr:
+        if os.environ.get("CAMVAL_REQUIRE_MRCAL"):
+            pytest.fail("CAMVAL_REQUIRE_MRCAL is set but mrcal is not installed")
+        pytest.skip("mrcal is not installed for the system python")
+    assert run.returncode == 0, run.stderr
+    return run.stdout

@@ -34,7 +34,7 @@ import numpy as np
 from camval.calibrate.opencv import CalibrationResult, corners_used, project_points
 from camval.detect.checkerboard import Detection
 
-__all__ = ["Cause", "ResidualChecks", "corner_residuals", "residual_checks"]
+__all__ = ["Cause", "ResidualChecks", "residual_checks"]
 
 RADIAL_DEGREE = 7
 """Degree of the Chebyshev polynomial in the image radius of the radial check."""
@@ -183,7 +183,6 @@ class _Corners:
     centre_px: np.ndarray  # (M, 2) principal point of the corner's fit
     board_mm: np.ndarray  # (M, 2) corner on the board, x and y
     dz_px: np.ndarray  # (M, 2) pixel motion per mm of the board's z
-    view: np.ndarray  # (M,) index of the corner's view among all fits' used views
     view_rms_px: dict[str, float]
 
 
@@ -191,7 +190,7 @@ def _gather(
     fits: list[tuple[CalibrationResult, list[Detection]]], corners_mm: np.ndarray
 ) -> _Corners:
     """Stack the used corners of every fit with their residuals and z derivatives."""
-    parts: list[list[np.ndarray]] = [[], [], [], [], [], []]
+    parts: list[list[np.ndarray]] = [[], [], [], [], []]
     view_rms: dict[str, float] = {}
     for fit, dets in fits:
         used = [d for d in corners_used(dets, fit) if d is not None]
@@ -210,21 +209,8 @@ def _gather(
             parts[2].append(np.tile(fit.K[:2, 2], (len(obj), 1)))
             parts[3].append(obj[:, :2])
             parts[4].append(above - below)
-            parts[5].append(np.full(len(obj), len(view_rms)))
             view_rms[d.image] = float(np.sqrt(np.mean(np.sum(res**2, axis=1))))
     return _Corners(*(np.concatenate(p) for p in parts), view_rms_px=view_rms)
-
-
-def corner_residuals(
-    fits: list[tuple[CalibrationResult, list[Detection]]], corners_mm: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return every used corner's residual and pixel ((M, 2) each, px) and its view (M,).
-
-    The residual is detected less projected; the view is its index among the
-    fits' used views, in order.
-    """
-    c = _gather(fits, corners_mm)
-    return c.residual_px, c.pixel_px, c.view
 
 
 def _explained(design: np.ndarray, target: np.ndarray, total: float) -> tuple[float, np.ndarray]:

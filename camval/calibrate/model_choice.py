@@ -158,9 +158,14 @@ def residual_structure(
     """
     from scipy.stats import chi2, t
 
-    from camval.calibrate.misfit import corner_residuals
+    from camval.calibrate.opencv import corners_used
+    from camval.calibrate.robust import corner_residuals_px
 
-    res, pix, view = corner_residuals([(result, detections)], corners_mm)
+    used = [d for d in corners_used(detections, result) if d is not None]
+    per_view = [r for r in corner_residuals_px(result, detections, corners_mm) if r is not None]
+    res = np.concatenate(per_view)
+    pix = np.concatenate([d.corners_px for d in used])
+    view = np.repeat(np.arange(len(per_view)), [len(r) for r in per_view])
     w, h = result.image_size
     col = np.clip((pix[:, 0] / w * grid[0]).astype(int), 0, grid[0] - 1)
     row = np.clip((pix[:, 1] / h * grid[1]).astype(int), 0, grid[1] - 1)

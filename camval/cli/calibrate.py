@@ -8,7 +8,25 @@ from typing import Any
 from camval.cli._output import dumps_json
 from camval.cli.render import parse_size
 
-__all__ = ["register"]
+__all__ = ["add_corners_arguments", "register"]
+
+
+def add_corners_arguments(p: argparse.ArgumentParser, instead_of: str) -> None:
+    """Add ``--corners FILE`` (corners found elsewhere, instead of ``instead_of``) and ``--size``."""
+    p.add_argument(
+        "--corners",
+        default=None,
+        metavar="FILE",
+        help=f"corners found elsewhere instead of {instead_of}: a mrgingham / mrcal corners.vnl "
+        "(with --size) or the detections.json camval calibrate writes",
+    )
+    p.add_argument(
+        "--size",
+        type=parse_size,
+        default=None,
+        metavar="WxH",
+        help="image size, px, of the images the --corners were found in (a corners.vnl has none)",
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -19,20 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument(
         "images", nargs="*", metavar="IMAGES", help="board images (or give --corners instead)"
     )
-    p.add_argument(
-        "--corners",
-        default=None,
-        metavar="FILE",
-        help="corners found elsewhere instead of images: a mrgingham / mrcal corners.vnl "
-        "(with --size) or the detections.json camval calibrate writes",
-    )
-    p.add_argument(
-        "--size",
-        type=parse_size,
-        default=None,
-        metavar="WxH",
-        help="image size, px, of the images the --corners were found in (a corners.vnl has none)",
-    )
+    add_corners_arguments(p, "images")
     p.add_argument("--target", required=True, help="shipped target name or a target .toml")
     p.add_argument(
         "--camera-model",

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from camval.cli._output import MARKS, WORDS, verdict_of
+from camval.cli.calibrate import add_corners_arguments
 from camval.cli.render import add_model_arguments, parse_size
 from camval.verdicts import EXIT_CODES, overall_verdict
 
@@ -155,20 +156,7 @@ def _add_compare_real(sub: argparse._SubParsersAction) -> None:  # type: ignore[
     )
     p.add_argument("lens", metavar="LENS")
     p.add_argument("--images", default=None, metavar="DIR", help="folder of board captures")
-    p.add_argument(
-        "--corners",
-        default=None,
-        metavar="FILE",
-        help="corners found elsewhere instead of --images: a mrgingham / mrcal corners.vnl "
-        "(with --size) or the detections.json camval calibrate writes",
-    )
-    p.add_argument(
-        "--size",
-        type=parse_size,
-        default=None,
-        metavar="WxH",
-        help="image size, px, of the images the --corners were found in",
-    )
+    add_corners_arguments(p, "--images")
     p.add_argument("--flatfield", default=None, metavar="DIR")
     p.add_argument("--target", required=True)
     p.add_argument("--pixel-um", type=float, required=True)

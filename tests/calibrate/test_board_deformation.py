@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import functools
 import json
-import os
-import subprocess
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,6 +21,7 @@ from camval.cli import main
 from camval.detect.checkerboard import Detection
 from camval.targets.definitions import load_target
 from camval.targets.poses import generate_poses
+from tests.conftest import system_mrcal
 
 BOARD = load_target("checkerboard_9x6_20mm")
 SIZE = (1280, 960)
@@ -80,13 +79,8 @@ def test_basis_matches_mrcal_ref_calibration_object():
         "o = mrcal.ref_calibration_object(9, 6, 20.0, calobject_warp=np.array([0.8, -0.5])); "
         "print(json.dumps(o.reshape(-1, 3).tolist()))"
     )
-    run = subprocess.run(["/usr/bin/python3", "-c", code], capture_output=True, text=True)
-    if run.returncode != 0 and "No module named 'mrcal'" in run.stderr:
-        if os.environ.get("CAMVAL_REQUIRE_MRCAL"):
-            pytest.fail("CAMVAL_REQUIRE_MRCAL is set but mrcal is not installed")
-        pytest.skip("mrcal is not installed for the system python")
-    assert run.returncode == 0, run.stderr
-    theirs = np.array(json.loads(run.stdout))
+    stdout = system_mrcal(code)
+    theirs = np.array(json.loads(stdout))
     # mrcal's grid is row-major with x fastest, at (i, j) * spacing: camval's board order
     assert np.allclose(theirs, warped_board_mm(BOARD.corners_mm, WARP_MM), atol=1e-12)
 

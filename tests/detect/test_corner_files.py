@@ -9,8 +9,6 @@ Debian's python3-mrcal, where present; ``CAMVAL_REQUIRE_MRCAL`` makes it require
 from __future__ import annotations
 
 import json
-import os
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +19,7 @@ from camval.cli import main
 from camval.detect.checkerboard import Detection
 from camval.detect.corner_files import CornerFileError, read_corners, write_detections
 from camval.targets.definitions import Checkerboard
-from tests.conftest import DATA
+from tests.conftest import DATA, system_mrcal
 
 CORNERS = DATA / "corners"
 VNL = CORNERS / "lifecam_mrgingham.vnl"
@@ -72,13 +70,8 @@ def test_the_reading_is_mrcals():
         f"corners_cache_vnl={str(CULLED)!r}); "
         "print(json.dumps({'files': list(files), 'obs': obs.tolist()}))"
     )
-    run = subprocess.run(["/usr/bin/python3", "-c", script], capture_output=True, text=True)
-    if run.returncode != 0 and "No module named 'mrcal'" in run.stderr:
-        if os.environ.get("CAMVAL_REQUIRE_MRCAL"):
-            pytest.fail("CAMVAL_REQUIRE_MRCAL is set but mrcal is not installed")
-        pytest.skip("mrcal is not installed for the system python")
-    assert run.returncode == 0, run.stderr
-    theirs = json.loads(run.stdout)
+    stdout = system_mrcal(script)
+    theirs = json.loads(stdout)
     ours = {d.image: d for d in read_corners(CULLED, BOARD, SIZE)[0] if d.found}
     assert sorted(Path(f).name for f in theirs["files"]) == sorted(ours)
     for f, frame in zip(theirs["files"], theirs["obs"], strict=True):
