@@ -92,13 +92,15 @@ def _summary(plan: CapturePlan) -> str:
                 for k, v in enumerate(plan.views)
             ],
         ),
-        f"predicted with corner noise {plan.design.corner_noise_px:g} px per axis:",
+        f"predicted with corner noise {plan.design.corner_noise_px:g} px per axis, and the "
+        "views' own bias (the boards' spread in distance, where the lens is not central):",
         format_columns(
-            ["comparison", "σ", "tolerance / 3", "resolves"],
+            ["comparison", "σ", "bias", "tolerance / 3", "resolves"],
             [
                 [
                     p.name,
                     f"{p.sigma:.3g}",
+                    f"{p.bias:.2g}",
                     f"{p.tolerance / 3:.3g}",
                     "yes" if p.ratio <= 1 else "no",
                 ]

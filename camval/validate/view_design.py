@@ -130,7 +130,8 @@ class PredictedComparison:
         )
         if self.bias > 0.1 * self.tolerance / 3:
             text += (
-                f", {self.bias:.2g} of it the boards' spread in distance (the lens is not central)"
+                f", plus {self.bias:.2g} that the boards' spread in distance alone gives "
+                "(the lens is not central)"
             )
         needed = self.views_to_resolve
         if needed is None:
@@ -176,13 +177,16 @@ class ViewPlan:
     @property
     def advice(self) -> str:
         """What would resolve the comparisons these views leave unresolved (empty if none)."""
-        parts = [f"{p.name}: {p.remedy()}" for p in self.predicted if p.ratio > 1.0]
-        if not parts:
+        unresolved = [p for p in self.predicted if p.ratio > 1.0]
+        if not unresolved:
             return ""
-        return (
-            "; ".join(parts) + " (a board with more corners, or more perspective than the "
-            "lens's field gives, would need fewer)"
-        )
+        text = "; ".join(f"{p.name}: {p.remedy()}" for p in unresolved)
+        if any(p.views_to_resolve is not None for p in unresolved):
+            text += (
+                " (a board with more corners, or more perspective than the lens's field "
+                "gives, would need fewer views)"
+            )
+        return text
 
     def with_bias(self, bias: dict[str, float]) -> ViewPlan:
         """Return the plan with each named comparison's bias (its unit) set."""

@@ -172,7 +172,7 @@ def test_a_bias_more_views_cannot_lower_is_said():
     assert p.ratio == pytest.approx(np.hypot(0.05, 0.18) / (0.5 / 3))
     assert p.views_to_resolve is None
     assert "more views of this design do not lower that part" in p.remedy()
-    assert "0.18 of it the boards' spread in distance" in p.remedy()
+    assert "plus 0.18 that the boards' spread in distance alone gives" in p.remedy()
     q = PredictedComparison("focal_length_fx", 0.3, 0.5, 0.2, 40, bias=0.1)
     # σ² falls as 1/views, the bias stays: 40 (0.2² / ((0.5/3)² - 0.1²)) views
     assert q.views_to_resolve == int(np.ceil(40 * 0.04 / ((0.5 / 3) ** 2 - 0.01)))
