@@ -21,12 +21,8 @@ from camval.calibrate.model_choice import (
 )
 from camval.calibrate.robust import calibrate_robust
 from camval.cli import main
-from camval.detect.images import detect_in_images
-from camval.targets.definitions import Checkerboard
 from tests.calibrate import crossval_sets as cs
 from tests.conftest import REAL_CAPTURES
-
-LIFECAM = Checkerboard(name="lifecam_10x10", inner_corners=(10, 10), square_size_mm=25.4)
 
 
 def _shared_field(dets, amplitude_px):
@@ -76,14 +72,6 @@ def test_auto_takes_the_first_family_that_holds():
 
 def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
     images = sorted((REAL_CAPTURES / "lifecam-checkerboard-640x480").glob("*.png"))
-    dets, size = detect_in_images(images, LIFECAM)
-    choice = choose_photo_model(dets, LIFECAM.corners_mm, size)
-    rows = {f.name: f for f in choice.table}
-    # measured: fisheye's halves differ 1.22 px against 0.73 predicted (inconclusive)
-    # and its residuals' cells p 0.022; pinhole5's 0.75 against 0.73, p 0.28
-    assert rows["fisheye"].cross_validation_verdict != "pass"
-    assert choice.chosen == "pinhole5" and choice.reason.endswith("fisheye did not")
-    # the CLI writes the choice and calibrates the chosen family
     board = tmp_path / "board.toml"
     board.write_text(
         'schema = "camval.target/1"\nkind = "checkerboard"\n'
@@ -96,6 +84,12 @@ def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
     assert "chosen: pinhole5 (9 parameters)" in text and "fisheye" in text
     doc = json.loads((out / "calibration.json").read_text())
     choice_doc = doc["camera_model_choice"]
+    rows = {row["name"]: row for row in choice_doc["table"]}
+    # measured: fisheye's halves differ 1.22 px against 0.73 predicted (inconclusive)
+    # and its residuals' cells p 0.022; pinhole5's 0.75 against 0.73, p 0.28
+    assert rows["fisheye"]["cross_validation_verdict"] != "pass"
+    assert not rows["fisheye"]["holds"] and rows["pinhole5"]["holds"]
+    assert choice_doc["reason"].endswith("fisheye did not")
     assert choice_doc["chosen"] == doc["camera_model"] == "pinhole5"
     assert set(choice_doc["table"][0]) >= {
         "name",

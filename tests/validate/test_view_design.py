@@ -123,7 +123,8 @@ def test_plan_prints_the_views_to_shoot(capsys) -> None:
     assert len(doc["views"]) == 9
     assert {"distance_mm", "tilt_deg", "centre_px"} <= set(doc["views"][0])
     assert {p["name"] for p in doc["predicted"]} >= {"principal_point", "focal_length_fx"}
-    assert main(["plan", "dgauss.50mm", "--views", "9"]) == 0
+    # the printed form, of the board the design chose, named
+    assert main(["plan", "dgauss.50mm", "--views", "9", "--target", "checkerboard_21x14_20mm"]) == 0
     text = capsys.readouterr().out
     # nine views of the 9 x 6 board cannot resolve the principal point; of the 21 x 14 they can
     assert doc["target"] == "checkerboard_21x14_20mm" and doc["resolved"]
