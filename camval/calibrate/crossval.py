@@ -27,6 +27,7 @@ halves' residuals are checked for the usual causes
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -243,6 +244,7 @@ def cross_validate(
     corner_errors: Literal["independent"] | CornerErrorModel = "independent",
     board_deformation: bool = False,
     reject_outliers: bool = False,
+    held_zero: tuple[str, ...] = (),
 ) -> CrossValidation:
     """Calibrate two seeded halves of the views, compare their models, and judge the difference.
 
@@ -252,9 +254,10 @@ def cross_validate(
         As in :func:`camval.calibrate.robust.calibrate_robust`.
     seed : int
         Seed of the split.
-    board_deformation, reject_outliers : bool
+    board_deformation, reject_outliers, held_zero
         Each half solved as :func:`~camval.calibrate.robust.calibrate_robust` does
-        with them (the warp's terms then in each half's covariance).
+        with them (the warp's terms then in each half's covariance; held terms
+        have none).
     corner_errors : "independent" or CornerErrorModel
         The corner errors the prediction assumes: independent, of the σ each
         half's residuals give (:func:`~camval.calibrate.covariance.intrinsic_covariance`),
@@ -276,6 +279,7 @@ def cross_validate(
         "device": device,
         "board_deformation": board_deformation,
         "reject_outliers": reject_outliers,
+        "held_zero": held_zero,
     }
     halves = _calibrate_halves(detections, used, corners_mm, image_size, seed=seed, **how)
     w, h = image_size
@@ -347,6 +351,7 @@ def _calibrate_halves(
     seed: int,
     board_deformation: bool = False,
     reject_outliers: bool = False,
+    held_zero: tuple[str, ...] = (),
 ) -> list[tuple[CalibrationResult, list[Detection], list[str]]]:
     """Split the usable views into two seeded halves and calibrate each (robustly).
 
@@ -381,6 +386,7 @@ def _calibrate_halves(
             device=device,
             board_deformation=board_deformation,
             reject_outliers=reject_outliers,
+            held_zero=held_zero,
         )
         names = [d.image for d, v in zip(dets, fit.views, strict=True) if v.rms_px is not None]
         halves.append((fit, dets, names))
@@ -487,8 +493,10 @@ def ratio_tail_probability(weights: np.ndarray, ratio: float) -> float:
     Far in the tail, where the oscillating integrals lose their accuracy, the
     bound ``P(χ²_K ≥ ratio² / max w)`` (the sum is at most ``max w Σ z_i²``) is
     returned instead once it is under 1e-9: the probability is at most that.
+    Where QUADPACK does not converge, 400 000 seeded draws count it (standard
+    error at most 8e-4).
     """
-    from scipy.integrate import quad
+    from scipy.integrate import IntegrationWarning
     from scipy.stats import chi2
 
     w = np.asarray(weights, dtype=np.float64)
@@ -497,6 +505,19 @@ def ratio_tail_probability(weights: np.ndarray, ratio: float) -> float:
     if bound < 1e-9:
         return bound
     b = 0.5 * float(ratio) ** 2
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", IntegrationWarning)
+            return _imhof(w, b)
+    except IntegrationWarning:
+        # the oscillating integrals did not converge: a seeded count of draws instead
+        draws = np.random.default_rng(0).standard_normal((400_000, len(w))) ** 2 @ w
+        return float(np.mean(draws >= 2.0 * b))
+
+
+def _imhof(w: np.ndarray, b: float) -> float:
+    """Imhof's inversion of ``P(Σ w_i z_i² ≥ 2 b)`` for weights summing to 1."""
+    from scipy.integrate import quad
 
     def phase(u: float) -> float:
         return float(0.5 * np.sum(np.arctan(w * u)))

@@ -7,8 +7,9 @@ chosen whose two tests hold:
   (:func:`camval.calibrate.crossval.cross_validate`'s verdict is ``pass``: the two
   halves of the views differ as their covariances predict);
 - its residuals show no structure over the image: the mean residual vector of
-  each cell of an 8 x 6 grid over the image, over the views, is what the views'
-  scatter gives (:func:`residual_structure`).
+  each cell of an 8 x 6 grid over the image (4 x 3 or 2 x 2 where too few views
+  overlap), over the views, is what the views' scatter gives
+  (:func:`residual_structure`).
 
 Where none holds, the family leaving the least structure is taken, and the
 reason says that none held. Every family's figures are in the table.
@@ -29,7 +30,8 @@ from camval.errors import CamvalError
 
 __all__ = [
     "AUTO_FAMILIES",
-    "STRUCTURE_GRID",
+    "HELD_VARIANTS",
+    "STRUCTURE_GRIDS",
     "STRUCTURE_PROBABILITY",
     "FamilyFit",
     "ModelChoice",
@@ -37,12 +39,24 @@ __all__ = [
     "residual_structure",
 ]
 
-AUTO_FAMILIES = ("fisheye", "pinhole5", "rational8", "thinprism12")
-"""The families ``--camera-model auto`` tries, in order of parameter count (8, 9,
-12, 16); the omnidirectional model has no cross-validation."""
+AUTO_FAMILIES = ("pinhole_k1", "pinhole_k1k2", "fisheye", "pinhole5", "rational8", "thinprism12")
+"""The models ``--camera-model auto`` tries, in order of parameter count (5, 6, 8,
+9, 12, 16): pinhole5 with only k1, or k1 and k2, free (the rest held at zero, the
+OpenCV solver only), then the families whole; the omnidirectional model has no
+cross-validation."""
 
-STRUCTURE_GRID = (8, 6)
-"""Cells across and down the image whose mean residual vectors are tested."""
+HELD_VARIANTS = {
+    "pinhole_k1": ("pinhole5", ("k2", "p1", "p2", "k3")),
+    "pinhole_k1k2": ("pinhole5", ("p1", "p2", "k3")),
+}
+"""The reduced models: the family solved and the terms held at zero."""
+
+STRUCTURE_GRIDS = ((8, 6), (4, 3), (2, 2))
+"""Cells across and down the image whose mean residual vectors are tested: the
+finest grid with :data:`MIN_CELLS` cells that enough views see."""
+
+MIN_CELLS = 4
+"""Cells a grid needs for its test."""
 
 STRUCTURE_PROBABILITY = 0.01
 """Residuals are structured where noise alone gives their cells' means in under this."""
@@ -58,8 +72,9 @@ class FamilyFit:
     Attributes
     ----------
     name : str
+        The family, or a reduced model of :data:`HELD_VARIANTS`.
     parameters : int
-        Its intrinsic parameters.
+        Its free intrinsic parameters.
     rms_px : float
         Reprojection RMS of the fit.
     cross_validation_rms_px, predicted_rms_px : float or None
@@ -139,25 +154,24 @@ def residual_structure(
     result: CalibrationResult,
     detections: list[Detection],
     corners_mm: np.ndarray,
-    grid: tuple[int, int] = STRUCTURE_GRID,
-) -> tuple[float, float]:
+    grids: tuple[tuple[int, int], ...] = STRUCTURE_GRIDS,
+) -> tuple[float | None, float | None]:
     """Return the residuals' structure over the image: its RMS beyond noise (px) and p-value.
 
     A model that cannot follow the lens leaves the same residual at the same place
     in every view; a detector's errors are fields too, but each view's its own
     (:mod:`camval.calibrate.corner_errors`). So the used corners are binned by
-    where they lie in a ``grid`` grid over the image, each view's mean residual in
-    a cell is one sample, and a cell seen by at least :data:`MIN_CELL_VIEWS`
-    views has the mean ``m`` of its ``K`` samples and, per axis, the standard
-    error ``se`` from their scatter. Each axis's ``m / se`` is a Student t of
-    ``K - 1`` degrees of freedom under no structure; their two-sided
-    probabilities, as χ² of one degree each, sum to the statistic tested against
-    χ² of ``2 C`` (``p_value``). The structure is
-    ``sqrt(Σ K (|m|² - se_x² - se_y²) / Σ K)`` over the cells, 0 where the views'
-    scatter explains it all.
+    where they lie in a grid over the image, each view's mean residual in a cell
+    is one sample, and a cell seen by at least :data:`MIN_CELL_VIEWS` views has
+    the mean ``m`` of its ``K`` samples and, per axis, the standard error ``se``
+    from their scatter. Each axis's ``m / se`` is a Student t of ``K - 1``
+    degrees of freedom under no structure; their two-sided probabilities, as χ²
+    of one degree each, sum to the statistic tested against χ² of ``2 C``
+    (``p_value``). The structure is ``sqrt(Σ K (|m|² - se_x² - se_y²) / Σ K)``
+    over the cells, 0 where the views' scatter explains it all. The first of
+    ``grids`` with at least :data:`MIN_CELLS` such cells is used; (None, None)
+    where none has (too few views overlap to tell).
     """
-    from scipy.stats import chi2, t
-
     from camval.calibrate.opencv import corners_used
     from camval.calibrate.robust import corner_residuals_px
 
@@ -166,7 +180,20 @@ def residual_structure(
     res = np.concatenate(per_view)
     pix = np.concatenate([d.corners_px for d in used])
     view = np.repeat(np.arange(len(per_view)), [len(r) for r in per_view])
-    w, h = result.image_size
+    for grid in grids:
+        found = _cells_test(res, pix, view, result.image_size, grid)
+        if found is not None:
+            return found
+    return None, None
+
+
+def _cells_test(
+    res: np.ndarray, pix: np.ndarray, view: np.ndarray, size: tuple[int, int], grid: tuple[int, int]
+) -> tuple[float, float] | None:
+    """:func:`residual_structure` on one grid; None with fewer than MIN_CELLS cells."""
+    from scipy.stats import chi2, t
+
+    w, h = size
     col = np.clip((pix[:, 0] / w * grid[0]).astype(int), 0, grid[0] - 1)
     row = np.clip((pix[:, 1] / h * grid[1]).astype(int), 0, grid[1] - 1)
     cell = row * grid[0] + col
@@ -188,8 +215,8 @@ def residual_structure(
         excess += k * float(np.sum(m**2 - se2))
         weight += k
         cells += 1
-    if cells == 0:
-        return 0.0, 1.0
+    if cells < MIN_CELLS:
+        return None
     return math.sqrt(max(excess, 0.0) / weight), float(chi2.sf(stat, 2 * cells))
 
 
@@ -211,40 +238,17 @@ def choose_photo_model(
     (and ``seed``, the cross-validation's split). Raises CamvalError where no
     family can be fitted at all.
     """
-    from camval.calibrate.crossval import cross_validate
-    from camval.calibrate.robust import calibrate_robust
-
     how = {
         "solver": solver,
         "device": device,
         "board_deformation": board_deformation,
         "reject_outliers": reject_outliers,
     }
-    order = sorted(families, key=lambda f: len(intrinsic_names_for(f, _N_DIST[f])))
-    table = []
-    for name in order:
-        n = len(intrinsic_names_for(name, _N_DIST[name]))
-        try:
-            fit = calibrate_robust(detections, corners_mm, image_size, camera_model=name, **how)
-        except CamvalError as exc:
-            table.append(FamilyFit(name, n, None, None, None, "error", None, None, str(exc)))
-            continue
-        structure, p = residual_structure(fit, detections, corners_mm)
-        try:
-            cv = cross_validate(
-                detections, corners_mm, image_size, camera_model=name, seed=seed, **how
-            )
-            measured, predicted, verdict, error = (
-                cv.covered_rms_px,
-                cv.covered_predicted_rms_px,
-                cv.verdict,
-                "",
-            )
-        except CamvalError as exc:
-            measured, predicted, verdict, error = None, None, "error", str(exc)
-        table.append(
-            FamilyFit(name, n, fit.rms_px, measured, predicted, verdict, structure, p, error, fit)
-        )
+    if solver != "opencv":
+        # only OpenCV's solver holds terms at zero
+        families = tuple(f for f in families if f not in HELD_VARIANTS)
+    order = sorted(families, key=_parameter_count)
+    table = [_fit_and_test(name, detections, corners_mm, image_size, seed, how) for name in order]
     fitted = [f for f in table if f.result is not None]
     if not fitted:
         raise CamvalError(
@@ -261,7 +265,14 @@ def choose_photo_model(
             + (f"; {', '.join(before)} did not" if before else "")
         )
         return ModelChoice(held.name, reason, tuple(table))
-    least = min(fitted, key=lambda f: f.structured_residual_px or 0.0)
+    tested = [f for f in fitted if f.structured_residual_px is not None]
+    if not tested:
+        raise CamvalError(
+            "--camera-model auto cannot tell: no grid over the image is seen by enough views "
+            f"(at least {MIN_CELL_VIEWS} in {MIN_CELLS} cells) to test the residuals; "
+            "spread the board over the frame in more views, or name a --camera-model"
+        )
+    least = min(tested, key=lambda f: f.structured_residual_px)
     reason = (
         f"no family held (cross-validation passing and residuals without structure); "
         f"{least.name} leaves the least structure ({least.structured_residual_px:.3g} px): "
@@ -270,4 +281,48 @@ def choose_photo_model(
     return ModelChoice(least.name, reason, tuple(table))
 
 
+def _fit_and_test(
+    name: str,
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    image_size: tuple[int, int],
+    seed: int,
+    how: dict[str, Any],
+) -> FamilyFit:
+    """Fit one model of :data:`AUTO_FAMILIES` robustly; test its residuals and its halves."""
+    from camval.calibrate.crossval import cross_validate
+    from camval.calibrate.robust import calibrate_robust
+
+    n = _parameter_count(name)
+    family, held = HELD_VARIANTS.get(name, (name, ()))
+    model = {"camera_model": family, "held_zero": held}
+    try:
+        fit = calibrate_robust(detections, corners_mm, image_size, **model, **how)
+    except CamvalError as exc:
+        return FamilyFit(name, n, None, None, None, "error", None, None, str(exc))
+    structure, p = residual_structure(fit, detections, corners_mm)
+    try:
+        cv = cross_validate(detections, corners_mm, image_size, seed=seed, **model, **how)
+    except CamvalError as exc:
+        return FamilyFit(name, n, fit.rms_px, None, None, "error", structure, p, str(exc), fit)
+    return FamilyFit(
+        name,
+        n,
+        fit.rms_px,
+        cv.covered_rms_px,
+        cv.covered_predicted_rms_px,
+        cv.verdict,
+        structure,
+        p,
+        "",
+        fit,
+    )
+
+
 _N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4, "omnidir": 4}
+
+
+def _parameter_count(name: str) -> int:
+    """Free intrinsic parameters of a family or reduced model of :data:`AUTO_FAMILIES`."""
+    family, held = HELD_VARIANTS.get(name, (name, ()))
+    return len(intrinsic_names_for(family, _N_DIST[family])) - len(held)

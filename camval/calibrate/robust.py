@@ -174,6 +174,7 @@ def calibrate_robust(
     guess: InitialIntrinsics | None = None,
     board_deformation: bool = False,
     reject_outliers: bool = False,
+    held_zero: tuple[str, ...] = (),
 ) -> CalibrationResult:
     """Calibrate, drop outlier views and corners, re-solve; say what was dropped.
 
@@ -195,6 +196,8 @@ def calibrate_robust(
     reject_outliers : bool
         Reject corners iteratively by the estimated noise instead of the one
         ``corner_sigma`` cut (:func:`reject_outlier_corners`; ``outlier_rejection``).
+    held_zero : tuple of str
+        Distortion terms every solve holds at zero (:func:`calibrate_once`).
 
     Returns
     -------
@@ -212,6 +215,7 @@ def calibrate_robust(
             device=device,
             guess=guess,
             board_deformation=board_deformation,
+            held_zero=held_zero,
         )
 
     dets = list(detections)

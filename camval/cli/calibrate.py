@@ -147,11 +147,14 @@ def _calibrate(args: argparse.Namespace) -> int:
             )
         guess = InitialIntrinsics(cam.K, cam.dist, cam.xi)
     extra: dict[str, Any] = {}
+    how: dict[str, Any] = {"camera_model": model, "solver": args.solver, "device": args.device}
     if model == "auto":
-        choice = _choose_family(args, detections, target, size, options)
-        model = choice["chosen"]
-        extra["camera_model_choice"] = choice
-    how = {"camera_model": model, "solver": args.solver, "device": args.device}
+        extra["camera_model_choice"], how["camera_model"], held = _choose_family(
+            args, detections, target, size, options
+        )
+        how["held_zero"] = held
+        for fmt in formats:
+            _check_exportable(fmt, how["camera_model"])
     result = calibrate_robust(detections, target.corners_mm, size, guess=guess, **how, **options)
     if args.cross_validate:
         from camval.calibrate.crossval import cross_validate
@@ -222,11 +225,11 @@ def _choose_family(
     target: Any,
     size: tuple[int, int],
     options: dict[str, Any],
-) -> dict[str, Any]:
-    """``--camera-model auto``: fit the families, return the choice's JSON form."""
-    from camval.calibrate.model_choice import choose_photo_model
+) -> tuple[dict[str, Any], str, tuple[str, ...]]:
+    """``--camera-model auto``: the choice's JSON form, the family to solve, the terms held."""
+    from camval.calibrate.model_choice import HELD_VARIANTS, choose_photo_model
 
-    return choose_photo_model(
+    choice = choose_photo_model(
         detections,
         target.corners_mm,
         size,
@@ -234,7 +237,9 @@ def _choose_family(
         device=args.device,
         seed=args.seed,
         **options,
-    ).as_dict()
+    )
+    family, held = HELD_VARIANTS.get(choice.chosen, (choice.chosen, ()))
+    return choice.as_dict(), family, held
 
 
 def _print_choice(choice: dict[str, Any]) -> None:

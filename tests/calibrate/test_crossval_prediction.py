@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -207,6 +208,19 @@ def test_the_ratio_tail_is_the_chi_square_tail_where_the_weights_are_equal():
     for r in (8.0, 20.0, 60.0):
         p = ratio_tail_probability(w, r)
         assert chi2.sf(r * r / w[0] * w.sum(), 1) <= p <= 1e-9
+
+
+def test_where_the_integrals_do_not_converge_draws_count_the_tail(monkeypatch):
+    from scipy.integrate import IntegrationWarning
+
+    def fails(w, b):
+        warnings.warn("did not converge", IntegrationWarning, stacklevel=1)
+
+    monkeypatch.setattr(crossval, "_imhof", fails)
+    for k, r in ((1, 1.5), (3, 1.2), (5, 2.0)):
+        assert ratio_tail_probability(np.ones(k), r) == pytest.approx(
+            chi2.sf(k * r * r, k), abs=3e-3
+        )
 
 
 def _comparison(rms, predicted, weights):

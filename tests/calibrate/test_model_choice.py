@@ -62,11 +62,17 @@ def test_auto_takes_the_first_family_that_holds():
     # fisheye family, with fewer parameters, holds and is taken
     choice = choose_photo_model(cs.wrong_model(0), cs.BOARD.corners_mm, cs.SIZE)
     rows = {f.name: f for f in choice.table}
-    assert [f.name for f in choice.table] == ["fisheye", "pinhole5", "rational8", "thinprism12"]
-    assert [f.parameters for f in choice.table] == [8, 9, 12, 16]
+    names = ["pinhole_k1", "pinhole_k1k2", "fisheye", "pinhole5", "rational8", "thinprism12"]
+    assert [f.name for f in choice.table] == names
+    assert [f.parameters for f in choice.table] == [5, 6, 8, 9, 12, 16]
+    # the reduced models are pinhole5 with the rest held at zero
+    k1k2 = rows["pinhole_k1k2"].result
+    assert k1k2.camera_model == "pinhole5" and k1k2.held_zero == ("p1", "p2", "k3")
+    assert np.all(k1k2.dist[2:] == 0.0)
     assert rows["pinhole5"].cross_validation_verdict == "fail" and not rows["pinhole5"].holds
     assert choice.chosen == "fisheye" and rows["fisheye"].holds
     assert choice.reason.startswith("fisheye (8 parameters): the first whose")
+    assert choice.reason.endswith("pinhole_k1, pinhole_k1k2 did not")
     assert choice.result.camera_model == "fisheye"
 
 
@@ -110,6 +116,30 @@ def test_every_family_is_in_the_table_even_where_none_holds(seed):
     # a shared field of 0.5 px no family can follow: none holds; the least structured is taken
     dets = _shared_field(cs.right_model("pinhole5", seed), 0.5)
     choice = choose_photo_model(dets, cs.BOARD.corners_mm, cs.SIZE)
-    assert not any(f.holds for f in choice.table) and len(choice.table) == 4
+    assert not any(f.holds for f in choice.table) and len(choice.table) == 6
     least = min(choice.table, key=lambda f: f.structured_residual_px)
     assert choice.chosen == least.name and choice.reason.startswith("no family held")
+
+
+def test_a_reduced_model_chosen_is_calibrated_with_its_terms_held(tmp_path, capsys):
+    # the synthetic pinhole5 camera's tangential terms (4e-4, -6e-4) and k3 (-0.02)
+    # are below what 14 views at 0.2 px can tell: pinhole5 with k1 and k2 holds first
+    from camval.detect.corner_files import write_detections
+
+    path = write_detections(tmp_path / "d.json", cs.right_model("pinhole5", 0), cs.BOARD, cs.SIZE)
+    out = tmp_path / "cal"
+    args = [
+        "calibrate",
+        "--corners",
+        str(path),
+        "--target",
+        cs.BOARD.name,
+        "--camera-model",
+        "auto",
+    ]
+    assert main([*args, "-o", str(out)]) == 0
+    capsys.readouterr()
+    doc = json.loads((out / "calibration.json").read_text())
+    assert doc["camera_model_choice"]["chosen"] == "pinhole_k1k2"
+    assert doc["camera_model"] == "pinhole5" and doc["held_zero"] == ["p1", "p2", "k3"]
+    assert doc["dist"][2:] == [0.0, 0.0, 0.0]
