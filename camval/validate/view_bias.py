@@ -146,7 +146,7 @@ def _bias_between(
     )
     f = truth.f_eq_px
     return {
-        "focal_length_fx": 100 * abs(a.K[0, 0] - b.K[0, 0]) / f,
-        "focal_length_fy": 100 * abs(a.K[1, 1] - b.K[1, 1]) / f,
-        "principal_point": math.hypot(a.K[0, 2] - b.K[0, 2], a.K[1, 2] - b.K[1, 2]),
+        "focal_length_fx": float(100 * abs(a.K[0, 0] - b.K[0, 0]) / f),
+        "focal_length_fy": float(100 * abs(a.K[1, 1] - b.K[1, 1]) / f),
+        "principal_point": float(math.hypot(a.K[0, 2] - b.K[0, 2], a.K[1, 2] - b.K[1, 2])),
     }
