@@ -91,6 +91,24 @@ class InitialIntrinsics:
     dist: np.ndarray
     xi: float | None = None
 
+    def __post_init__(self) -> None:
+        K = np.asarray(self.K, dtype=float)
+        if K.shape != (3, 3) or not np.all(np.isfinite(K)):
+            raise CalibrationError(
+                f"a starting camera matrix must be 3 x 3 and finite, got {K.tolist()}"
+            )
+        if K[2, 2] != 1.0 or K[2, 0] != 0.0 or K[2, 1] != 0.0 or K[1, 0] != 0.0:
+            raise CalibrationError(
+                f"a starting camera matrix has last row [0, 0, 1] and no K[1, 0], got "
+                f"{K.tolist()}: divide it by K[2, 2] or give the camera file's own"
+            )
+        if not (K[0, 0] > 0 and K[1, 1] > 0):
+            raise CalibrationError(
+                f"a starting camera matrix needs fx, fy > 0, got {K[0, 0]}, {K[1, 1]}"
+            )
+        if not np.all(np.isfinite(np.asarray(self.dist, dtype=float))):
+            raise CalibrationError("a starting distortion must be finite (no nan or inf)")
+
     def dist_for(self, camera_model: str) -> np.ndarray:
         """Return the distortion vector sized for ``camera_model`` (zeros past the guess's terms)."""
         d = np.zeros(_N_DIST[camera_model])

@@ -132,3 +132,20 @@ def test_cli_refuses_what_it_cannot_do_before_any_work(board_images, tmp_path, c
     err = capsys.readouterr().err
     assert str(other) in err and "1280 x 960" in err and "640 x 480" in err
     assert not out.exists()
+
+
+def test_a_starting_matrix_that_is_not_a_camera_matrix_is_refused():
+    from camval.calibrate.results import CalibrationError
+
+    good = np.array([[1000.0, 0.0, 640.0], [0.0, 1000.0, 480.0], [0.0, 0.0, 1.0]])
+    for K, message in (
+        (2 * good, r"divide it by K\[2, 2\]"),
+        (good[:2], "3 x 3 and finite"),
+        (np.where(good == 640.0, np.nan, good), "3 x 3 and finite"),
+        (good * [[-1], [1], [1]], "fx, fy > 0"),
+    ):
+        with pytest.raises(CalibrationError, match=message):
+            InitialIntrinsics(K, np.zeros(5))
+    with pytest.raises(CalibrationError, match="distortion must be finite"):
+        InitialIntrinsics(good, np.array([0.1, np.inf]))
+    InitialIntrinsics(good, np.zeros(5))  # a camera matrix is taken
