@@ -88,6 +88,7 @@ class FamilyFit:
     error : str
         Why the family could not be fitted or tested ("" if it was).
     result : CalibrationResult or None
+    cross_validation : CrossValidation or None
     """
 
     name: str
@@ -100,6 +101,17 @@ class FamilyFit:
     structure_p_value: float | None
     error: str = ""
     result: CalibrationResult | None = field(default=None, repr=False)
+    cross_validation: Any = field(default=None, repr=False)
+
+    @property
+    def family(self) -> str:
+        """The family solved (a reduced model's is pinhole5)."""
+        return HELD_VARIANTS.get(self.name, (self.name, ()))[0]
+
+    @property
+    def held_zero(self) -> tuple[str, ...]:
+        """The terms held at zero."""
+        return HELD_VARIANTS.get(self.name, (self.name, ()))[1]
 
     @property
     def holds(self) -> bool:
@@ -137,9 +149,14 @@ class ModelChoice:
     @property
     def result(self) -> CalibrationResult:
         """The chosen family's calibration."""
-        fit = next(f for f in self.table if f.name == self.chosen)
-        assert fit.result is not None
-        return fit.result
+        result = self.chosen_fit.result
+        assert result is not None
+        return result
+
+    @property
+    def chosen_fit(self) -> FamilyFit:
+        """The chosen model's row of the table."""
+        return next(f for f in self.table if f.name == self.chosen)
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form (``camera_model_choice``)."""
@@ -316,6 +333,7 @@ def _fit_and_test(
         p,
         "",
         fit,
+        cv,
     )
 
 

@@ -148,18 +148,28 @@ def _calibrate(args: argparse.Namespace) -> int:
         guess = InitialIntrinsics(cam.K, cam.dist, cam.xi)
     extra: dict[str, Any] = {}
     how: dict[str, Any] = {"camera_model": model, "solver": args.solver, "device": args.device}
+    chosen = None
     if model == "auto":
-        extra["camera_model_choice"], how["camera_model"], held = _choose_family(
-            args, detections, target, size, options
-        )
-        how["held_zero"] = held
+        # the chosen model's fit and cross-validation (same options, same seed) are the choice's
+        choice = _choose_family(args, detections, target, size, options)
+        extra["camera_model_choice"] = choice.as_dict()
+        chosen = choice.chosen_fit
+        how["camera_model"], how["held_zero"] = chosen.family, chosen.held_zero
         for fmt in formats:
-            _check_exportable(fmt, how["camera_model"])
-    result = calibrate_robust(detections, target.corners_mm, size, guess=guess, **how, **options)
+            _check_exportable(fmt, chosen.family)
+        result = chosen.result
+    else:
+        result = calibrate_robust(
+            detections, target.corners_mm, size, guess=guess, **how, **options
+        )
     if args.cross_validate:
         from camval.calibrate.crossval import cross_validate
 
-        cv = cross_validate(detections, target.corners_mm, size, seed=args.seed, **how, **options)
+        cv = chosen.cross_validation if chosen is not None else None
+        if cv is None:
+            cv = cross_validate(
+                detections, target.corners_mm, size, seed=args.seed, **how, **options
+            )
         extra["cross_validation"] = cv.as_dict()
     uncertainty = uncertainty_or_none(result, detections, target.corners_mm)
     if uncertainty is not None:
@@ -225,11 +235,11 @@ def _choose_family(
     target: Any,
     size: tuple[int, int],
     options: dict[str, Any],
-) -> tuple[dict[str, Any], str, tuple[str, ...]]:
-    """``--camera-model auto``: the choice's JSON form, the family to solve, the terms held."""
-    from camval.calibrate.model_choice import HELD_VARIANTS, choose_photo_model
+) -> Any:
+    """``--camera-model auto``: fit and test the models (a ``ModelChoice``)."""
+    from camval.calibrate.model_choice import choose_photo_model
 
-    choice = choose_photo_model(
+    return choose_photo_model(
         detections,
         target.corners_mm,
         size,
@@ -238,8 +248,6 @@ def _choose_family(
         seed=args.seed,
         **options,
     )
-    family, held = HELD_VARIANTS.get(choice.chosen, (choice.chosen, ()))
-    return choice.as_dict(), family, held
 
 
 def _print_choice(choice: dict[str, Any]) -> None:

@@ -32,6 +32,7 @@ __all__ = [
     "canonical_order",
     "detect_charuco",
     "detect_checkerboard",
+    "grid_square_px",
     "load_image",
     "refine_corners",
     "to_uint8",
@@ -184,11 +185,17 @@ def _sb(gray: np.ndarray, pattern: tuple[int, int], flags: int) -> np.ndarray | 
     return corners.reshape(-1, 2).astype(np.float64)
 
 
-def _square_px(corners: np.ndarray, pattern: tuple[int, int]) -> float:
+def grid_square_px(corners: np.ndarray, pattern: tuple[int, int]) -> float:
+    """Return the smaller median spacing of neighbouring corners along a board axis, px.
+
+    ``corners`` (cols x rows, 2) in OpenCV's order; a corner not seen is NaN and
+    the spacings it would bound are left out (NaN where no spacing remains).
+    """
     grid = corners.reshape(pattern[1], pattern[0], 2)
     along_x = np.linalg.norm(np.diff(grid, axis=1), axis=-1)
     along_y = np.linalg.norm(np.diff(grid, axis=0), axis=-1)
-    return float(min(np.median(along_x), np.median(along_y)))
+    medians = [np.median(a[np.isfinite(a)]) for a in (along_x, along_y) if np.isfinite(a).any()]
+    return float(min(medians)) if medians else math.nan
 
 
 def _locate(gray: np.ndarray, pattern: tuple[int, int]) -> tuple[np.ndarray | None, str]:
@@ -248,7 +255,7 @@ def _accurate_sb(
     import cv2
 
     h, w = gray.shape
-    square = _square_px(located, pattern)
+    square = grid_square_px(located, pattern)
     margin = ROI_MARGIN_SQUARES * square
     x0, y0 = (int(max(0.0, math.floor(v - margin))) for v in located.min(axis=0))
     x1 = int(min(w, math.ceil(located[:, 0].max() + margin)))
@@ -318,7 +325,7 @@ def detect_checkerboard(
         return _not_found(name, _why_not_found(g, inner_corners), size, _edge_width_px(g))
     c = canonical_order(g, corners, inner_corners)
     sharp = float(cv2.estimateChessboardSharpness(g, inner_corners, c.astype(np.float32))[0][0])
-    square = _square_px(c, inner_corners)
+    square = grid_square_px(c, inner_corners)
     if sharp > BLURRED_SQUARE_FRACTION * square:
         return _not_found(
             name,
@@ -492,7 +499,7 @@ def refine_corners(
 
 def _window_from_squares(corners_px: np.ndarray, pattern: tuple[int, int]) -> int:
     """Half window of 0.2 of the imaged square, 2 to 15 px (curved edges stay out)."""
-    return int(np.clip(round(0.2 * _square_px(corners_px, pattern)), 2, 15))
+    return int(np.clip(round(0.2 * grid_square_px(corners_px, pattern)), 2, 15))
 
 
 def canonical_order(

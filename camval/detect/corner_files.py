@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from camval.detect.checkerboard import Detection
+from camval.detect.checkerboard import Detection, grid_square_px
 from camval.errors import CamvalError
 from camval.fileio import write_json
 
@@ -318,19 +318,11 @@ def _found(
 
 
 def _square_px(px: np.ndarray, ids: np.ndarray, target: Any) -> float | None:
-    """Return the smaller median spacing of neighbouring corners along a board axis, px."""
-    cols = getattr(target, "inner_corners", None)
-    if cols is None:
+    """Return :func:`grid_square_px` of the corners placed in the board's grid (None: no grid)."""
+    pattern = getattr(target, "inner_corners", None)
+    if pattern is None:
         return None
-    cols = int(cols[0])
-    where = {int(i): k for k, i in enumerate(ids)}
-    medians = []
-    for step in (1, cols):
-        d = [
-            math.dist(px[k], px[where[i + step]])
-            for i, k in where.items()
-            if i + step in where and (step != 1 or (i + 1) % cols)
-        ]
-        if d:
-            medians.append(float(np.median(d)))
-    return min(medians) if medians else None
+    grid = np.full((int(pattern[0]) * int(pattern[1]), 2), np.nan)
+    grid[ids] = px
+    square = grid_square_px(grid, (int(pattern[0]), int(pattern[1])))
+    return square if math.isfinite(square) else None
