@@ -9,7 +9,12 @@ chosen whose two tests hold:
 - its residuals show no structure over the image: the mean residual vector of
   each cell of an 8 x 6 grid over the image (4 x 3 or 2 x 2 where too few views
   overlap), over the views, is what the views' scatter gives
-  (:func:`residual_structure`).
+  (:func:`residual_structure`);
+- its residuals are no larger than the noise: their variance is not more than the
+  richest holding family's by more than noise gives (:func:`excess_residual_p_value`,
+  an F test). A misfit the poses partly absorb can differ from view to view and
+  escape the structure test: on a 70° fisheye the double sphere passed it (p 0.3)
+  with residuals 26 % above the noise's 0.134 px RMS.
 
 Where none holds, the family leaving the least structure is taken, and the
 reason says that none held. Every family's figures are in the table.
@@ -23,7 +28,9 @@ from typing import Any
 
 import numpy as np
 
+from camval.calibrate.central_models import is_central_model
 from camval.calibrate.opencv import CalibrationResult
+from camval.calibrate.results import n_dist
 from camval.calibrate.uncertainty import intrinsic_names_for
 from camval.detect.checkerboard import Detection
 from camval.errors import CamvalError
@@ -39,11 +46,21 @@ __all__ = [
     "residual_structure",
 ]
 
-AUTO_FAMILIES = ("pinhole_k1", "pinhole_k1k2", "fisheye", "pinhole5", "rational8", "thinprism12")
-"""The models ``--camera-model auto`` tries, in order of parameter count (5, 6, 8,
-9, 12, 16): pinhole5 with only k1, or k1 and k2, free (the rest held at zero, the
-OpenCV solver only), then the families whole; the omnidirectional model has no
-cross-validation."""
+AUTO_FAMILIES = (
+    "pinhole_k1",
+    "pinhole_k1k2",
+    "ds",
+    "eucm",
+    "fisheye",
+    "pinhole5",
+    "rational8",
+    "thinprism12",
+)
+"""The models ``--camera-model auto`` tries, in order of parameter count (5, 6, 6,
+6, 8, 9, 12, 16): pinhole5 with only k1, or k1 and k2, free (the rest held at
+zero, the OpenCV solver only), the double sphere and EUCM (camval's torch solver
+whatever the solver asked), then OpenCV's families whole; the omnidirectional
+model has no cross-validation."""
 
 HELD_VARIANTS = {
     "pinhole_k1": ("pinhole5", ("k2", "p1", "p2", "k3")),
@@ -85,6 +102,12 @@ class FamilyFit:
         RMS of the cells' mean residual vectors beyond what noise gives them, px.
     structure_p_value : float or None
         How often noise alone gives cell means this far from zero.
+    excess_residual_p_value : float or None
+        How often noise alone leaves residuals this much above the best-fitting
+        family's (:func:`excess_residual_p_value`); None before it is tested.
+    sse_px2, dof : float, int
+        Sum of squared residuals (px²) and residuals less parameters (poses
+        included), for that test.
     error : str
         Why the family could not be fitted or tested ("" if it was).
     result : CalibrationResult or None
@@ -101,6 +124,9 @@ class FamilyFit:
     structure_p_value: float | None
     error: str = ""
     result: CalibrationResult | None = field(default=None, repr=False)
+    excess_residual_p_value: float | None = None
+    sse_px2: float = math.nan
+    dof: int = 0
     cross_validation: Any = field(default=None, repr=False)
 
     @property
@@ -115,11 +141,13 @@ class FamilyFit:
 
     @property
     def holds(self) -> bool:
-        """Cross-validation passes and the residuals show no structure."""
+        """Cross-validation passes, the residuals show no structure and are at the noise."""
         return (
             self.cross_validation_verdict == "pass"
             and self.structure_p_value is not None
             and self.structure_p_value >= STRUCTURE_PROBABILITY
+            and self.excess_residual_p_value is not None
+            and self.excess_residual_p_value >= STRUCTURE_PROBABILITY
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -133,6 +161,7 @@ class FamilyFit:
             "cross_validation_verdict": self.cross_validation_verdict,
             "structured_residual_px": self.structured_residual_px,
             "structure_p_value": self.structure_p_value,
+            "excess_residual_p_value": self.excess_residual_p_value,
             "holds": self.holds,
             "error": self.error,
         }
@@ -266,6 +295,7 @@ def choose_photo_model(
         families = tuple(f for f in families if f not in HELD_VARIANTS)
     order = sorted(families, key=_parameter_count)
     table = [_fit_and_test(name, detections, corners_mm, image_size, seed, how) for name in order]
+    table = _with_excess_tested(table)
     fitted = [f for f in table if f.result is not None]
     if not fitted:
         raise CamvalError(
@@ -278,7 +308,8 @@ def choose_photo_model(
         reason = (
             f"{held.name} ({held.parameters} parameters): the first whose cross-validation "
             f"agrees with its predicted uncertainty and whose residuals show no structure "
-            f"(p {held.structure_p_value:.2g})"
+            f"(p {held.structure_p_value:.2g}) and are at the noise "
+            f"(p {held.excess_residual_p_value:.2g})"
             + (f"; {', '.join(before)} did not" if before else "")
         )
         return ModelChoice(held.name, reason, tuple(table))
@@ -298,6 +329,65 @@ def choose_photo_model(
     return ModelChoice(least.name, reason, tuple(table))
 
 
+def excess_residual_p_value(sse_px2: float, dof: int, best_sse_px2: float, best_dof: int) -> float:
+    """How often noise alone leaves a fit's residuals this far above the best fit's.
+
+    With ``σ²`` estimated by a reference fit (``best``; see
+    :func:`choose_photo_model`), a right model with fewer parameters leaves the extra sum ``SSE - SSE_best``
+    over its ``dof - dof_best`` extra degrees of freedom, ``F = ((SSE - SSE_best)
+    / (dof - dof_best)) / (SSE_best / dof_best)`` of Fisher's F distribution (exact
+    for nested models, the usual approximation otherwise); one with as many or
+    more parameters has ``F = (SSE / dof) / (SSE_best / dof_best)`` of ``F(dof,
+    dof_best)``. Returns the upper tail probability (1 for the best fit itself).
+    """
+    from scipy.stats import f as fisher
+
+    if dof > best_dof:
+        extra = max(sse_px2 - best_sse_px2, 0.0) / (dof - best_dof)
+        return float(fisher.sf(extra / (best_sse_px2 / best_dof), dof - best_dof, best_dof))
+    ratio = (sse_px2 / dof) / (best_sse_px2 / best_dof)
+    return float(fisher.sf(ratio, dof, best_dof))
+
+
+def _with_excess_tested(table: list[FamilyFit]) -> list[FamilyFit]:
+    """Test each fit of the table for :func:`excess_residual_p_value` against a reference fit.
+
+    The reference is the richest family whose cross-validation passes and whose
+    residuals show no structure (the full model of an F test: its ``σ²`` the
+    noise's where it holds); where none does, the one with the least ``SSE /
+    dof``. The least ``SSE / dof`` alone would be the wrong reference: the fits
+    stop short of their minima by more than the test resolves (thinprism12 ends
+    0.09 px² above rational8, which it contains), and against rational8 the true
+    pinhole5 camera's fit was refused (p 0.005).
+    """
+    from dataclasses import replace
+
+    fitted = [f for f in table if f.result is not None and f.dof > 0]
+    if not fitted:
+        return table
+    passing = [
+        f
+        for f in fitted
+        if f.cross_validation_verdict == "pass"
+        and f.structure_p_value is not None
+        and f.structure_p_value >= STRUCTURE_PROBABILITY
+    ]
+    ref = (
+        max(passing, key=lambda f: f.parameters)
+        if passing
+        else min(fitted, key=lambda f: f.sse_px2 / f.dof)
+    )
+    return [
+        replace(
+            f,
+            excess_residual_p_value=excess_residual_p_value(f.sse_px2, f.dof, ref.sse_px2, ref.dof),
+        )
+        if f in fitted
+        else f
+        for f in table
+    ]
+
+
 def _fit_and_test(
     name: str,
     detections: list[Detection],
@@ -313,15 +403,19 @@ def _fit_and_test(
     n = _parameter_count(name)
     family, held = HELD_VARIANTS.get(name, (name, ()))
     model = {"camera_model": family, "held_zero": held}
+    if is_central_model(family):
+        how = {**how, "solver": "torch"}  # OpenCV has no such model
     try:
         fit = calibrate_robust(detections, corners_mm, image_size, **model, **how)
     except CamvalError as exc:
         return FamilyFit(name, n, None, None, None, "error", None, None, str(exc))
     structure, p = residual_structure(fit, detections, corners_mm)
+    sse, dof = _residual_sum(fit, detections, corners_mm, n)
+    tested = {"result": fit, "sse_px2": sse, "dof": dof}
     try:
         cv = cross_validate(detections, corners_mm, image_size, seed=seed, **model, **how)
     except CamvalError as exc:
-        return FamilyFit(name, n, fit.rms_px, None, None, "error", structure, p, str(exc), fit)
+        return FamilyFit(name, n, fit.rms_px, None, None, "error", structure, p, str(exc), **tested)
     return FamilyFit(
         name,
         n,
@@ -331,16 +425,24 @@ def _fit_and_test(
         cv.verdict,
         structure,
         p,
-        "",
-        fit,
-        cv,
+        cross_validation=cv,
+        **tested,
     )
 
 
-_N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4, "omnidir": 4}
+def _residual_sum(
+    fit: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray, n_intrinsics: int
+) -> tuple[float, int]:
+    """Sum of squared residuals of the corners a fit used (px²), and its degrees of freedom."""
+    from camval.calibrate.robust import corner_residuals_px
+
+    per_view = [r for r in corner_residuals_px(fit, detections, corners_mm) if r is not None]
+    sse = float(sum(np.sum(r**2) for r in per_view))
+    dof = 2 * sum(len(r) for r in per_view) - n_intrinsics - 6 * len(per_view)
+    return sse, dof
 
 
 def _parameter_count(name: str) -> int:
     """Free intrinsic parameters of a family or reduced model of :data:`AUTO_FAMILIES`."""
     family, held = HELD_VARIANTS.get(name, (name, ()))
-    return len(intrinsic_names_for(family, _N_DIST[family])) - len(held)
+    return len(intrinsic_names_for(family, n_dist(family))) - len(held)

@@ -23,6 +23,7 @@ from camval.calibrate.results import (
     _INTRINSIC_NAMES,
     _N_DIST,
     CAMERA_MODELS,
+    OPENCV_MODELS,
     CalibrationError,
     CalibrationResult,
     CameraIntrinsics,
@@ -58,8 +59,9 @@ def project_points(
 ) -> np.ndarray:
     """Pixels (N, 2) of points (N, 3) under a pose, by a camera model family.
 
-    ``camera_model`` is ``fisheye`` (Kannala-Brandt), ``omnidir`` (Mei, with ``xi``)
-    or any OpenCV Brown-Conrady model.
+    ``camera_model`` is ``fisheye`` (Kannala-Brandt), ``omnidir`` (Mei, with ``xi``),
+    any OpenCV Brown-Conrady model, or a model of
+    :mod:`camval.calibrate.central_models` (NaN where it cannot image a point).
     """
     import cv2
 
@@ -67,6 +69,11 @@ def project_points(
     r = np.asarray(rvec, dtype=np.float64).reshape(3)
     t = np.asarray(tvec, dtype=np.float64).reshape(3)
     dist = np.asarray(dist, dtype=np.float64)
+    if camera_model not in OPENCV_MODELS:
+        from camval.calibrate.central_models import project_central
+
+        R, _ = cv2.Rodrigues(r)
+        return project_central(camera_model, pts.reshape(-1, 3) @ R.T + t, K, dist)
     if camera_model == "fisheye":
         out, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), r, t, K, dist)
     elif camera_model == "omnidir":
@@ -206,10 +213,7 @@ def calibrate_opencv(
         Fewer than three usable views, all views fronto-parallel, a solver
         failure, or terms to hold that the model cannot hold.
     """
-    if camera_model not in CAMERA_MODELS:
-        raise CalibrationError(
-            f"unknown camera model {camera_model!r}; use one of {', '.join(CAMERA_MODELS)}"
-        )
+    _check_opencv_model(camera_model)
     held = _Held(fix_aspect, _checked_held(camera_model, held_zero))
     used, rejected = usable_views(detections)
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
@@ -248,6 +252,17 @@ def calibrate_opencv(
         notes=notes,
         held_zero=held.zero,
     )
+
+
+def _check_opencv_model(camera_model: str) -> None:
+    """Refuse a family OpenCV does not calibrate, saying which solver does."""
+    if camera_model not in OPENCV_MODELS:
+        known = camera_model in CAMERA_MODELS or camera_model.startswith("splined")
+        raise CalibrationError(
+            f"OpenCV does not calibrate the {camera_model} model; use the torch solver"
+            if known
+            else f"unknown camera model {camera_model!r}; use one of {', '.join(CAMERA_MODELS)}"
+        )
 
 
 class _Held(NamedTuple):

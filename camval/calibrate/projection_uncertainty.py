@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from camval.calibrate.central_models import is_central_model, unproject_central
 from camval.calibrate.covariance import calibration_covariance
 from camval.calibrate.opencv import CalibrationError, CalibrationResult, project_points
 from camval.calibrate.uncertainty import (
@@ -94,7 +95,9 @@ def unproject(
     dist = np.asarray(dist, dtype=np.float64).ravel()
     crit = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-14)
     with np.errstate(invalid="ignore", divide="ignore"):
-        if camera_model == "fisheye":
+        if is_central_model(camera_model):
+            rays = unproject_central(camera_model, q, K, dist)
+        elif camera_model == "fisheye":
             xy = cv2.fisheye.undistortPoints(q.reshape(-1, 1, 2), K, dist, criteria=crit)
             rays = np.concatenate([xy.reshape(-1, 2), np.ones((len(q), 1))], axis=1)
         elif camera_model == "omnidir":

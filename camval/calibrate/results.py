@@ -23,10 +23,16 @@ __all__ = [
     "InitialIntrinsics",
     "OutlierRejection",
     "ViewResult",
+    "n_dist",
 ]
 
-CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"]
-CAMERA_MODELS = ("pinhole5", "rational8", "thinprism12", "fisheye", "omnidir")
+CameraModel = Literal["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir", "ds", "eucm"]
+OPENCV_MODELS = ("pinhole5", "rational8", "thinprism12", "fisheye", "omnidir")
+"""The families OpenCV calibrates and projects."""
+CAMERA_MODELS = (*OPENCV_MODELS, "ds", "eucm")
+"""Every family by its plain name; mrcal's splined model is named with its options
+(``splined_order=3_Nx=16_Ny=12_fov_x_deg=100``, see
+:mod:`camval.calibrate.central_models`)."""
 _INTRINSIC_NAMES = [
     "fx",
     "fy",
@@ -50,6 +56,20 @@ _INTRINSIC_NAMES = [
 _N_DIST = {"pinhole5": 5, "rational8": 8, "thinprism12": 12, "fisheye": 4, "omnidir": 4}
 
 
+def n_dist(camera_model: str) -> int:
+    """Return the number of ``dist`` terms of a family (:data:`CAMERA_MODELS` or a splined name)."""
+    if camera_model in _N_DIST:
+        return _N_DIST[camera_model]
+    from camval.calibrate.central_models import is_central_model, n_central_terms
+
+    if not is_central_model(camera_model):
+        raise CalibrationError(
+            f"unknown camera model {camera_model!r}; use one of {', '.join(CAMERA_MODELS)} "
+            "or splined"
+        )
+    return n_central_terms(camera_model)
+
+
 @dataclass(frozen=True)
 class CameraIntrinsics:
     """A camera model to hold against the lens.
@@ -58,9 +78,12 @@ class CameraIntrinsics:
     ----------
     camera_model : str
         ``pinhole5``, ``rational8``, ``thinprism12`` (any OpenCV Brown-Conrady
-        length), ``fisheye`` or ``omnidir``.
+        length), ``fisheye``, ``omnidir``, ``ds``, ``eucm`` or a ``splined_...``
+        name (:mod:`camval.calibrate.central_models`).
     K : ndarray of shape (3, 3)
     dist : ndarray of shape (D,)
+        The family's terms (the double sphere's ``xi, alpha``, EUCM's ``alpha,
+        beta``, the splined model's spline values).
     image_size : (width, height)
     xi : float or None
         Omnidirectional model parameter.
@@ -111,7 +134,7 @@ class InitialIntrinsics:
 
     def dist_for(self, camera_model: str) -> np.ndarray:
         """Return the distortion vector sized for ``camera_model`` (zeros past the guess's terms)."""
-        d = np.zeros(_N_DIST[camera_model])
+        d = np.zeros(n_dist(camera_model))
         src = np.asarray(self.dist, float).ravel()[: len(d)]
         d[: len(src)] = src
         return d
@@ -205,13 +228,15 @@ class CalibrationResult:
     Attributes
     ----------
     camera_model : str
-        ``pinhole5``, ``rational8``, ``thinprism12``, ``fisheye`` or ``omnidir``.
+        ``pinhole5``, ``rational8``, ``thinprism12``, ``fisheye``, ``omnidir``,
+        ``ds``, ``eucm`` or a ``splined_...`` name.
     image_size : tuple of int
         (width, height).
     K : ndarray of shape (3, 3)
     dist : ndarray of shape (D,)
         OpenCV's order (k1 k2 p1 p2 k3 [k4 k5 k6 [s1 s2 s3 s4]]), the fisheye's
-        (k1 k2 k3 k4), or the omnidirectional model's (k1 k2 p1 p2).
+        (k1 k2 k3 k4), the omnidirectional model's (k1 k2 p1 p2), or a central
+        model's own terms (:mod:`camval.calibrate.central_models`).
     xi : float or None
         The omnidirectional (Mei) model's mirror parameter ξ.
     rms_px : float

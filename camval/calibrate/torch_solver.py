@@ -22,15 +22,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from camval.calibrate.central_models import (
+    central_names,
+    is_central_model,
+    project_central,
+    project_central_torch,
+    start_terms,
+    unproject_central,
+)
 from camval.calibrate.opencv import _check_views, _measured_view, usable_views
 from camval.calibrate.results import (
     _INTRINSIC_NAMES,
-    _N_DIST,
     CAMERA_MODELS,
     CalibrationError,
     CalibrationResult,
     InitialIntrinsics,
     ViewResult,
+    n_dist,
 )
 from camval.detect.checkerboard import Detection
 
@@ -138,22 +146,21 @@ def calibrate_torch(
     """
     import torch
 
-    supported = tuple(m for m in CAMERA_MODELS if m != "omnidir")
-    if camera_model not in supported:
-        raise CalibrationError(
-            f"the torch solver calibrates {', '.join(supported)}; got {camera_model!r} "
-            "(the omnidirectional model is OpenCV's only)"
-        )
+    _check_torch_model(camera_model)
     used, rejected = usable_views(detections)
     obj = [np.ascontiguousarray(corners_mm[d.ids], dtype=np.float64) for d in used]
     img = [np.ascontiguousarray(d.corners_px, dtype=np.float64) for d in used]
     _check_views(obj, img, image_size, detections)
-    K0, rv0, tv0 = zhang_initialisation(obj, img)
-    nd = _N_DIST[camera_model]
+    nd = n_dist(camera_model)
     nv = len(obj)
-    d0 = np.zeros(nd) if guess is None else guess.dist_for(camera_model)
+    if is_central_model(camera_model):
+        K0, rv0, tv0 = central_start(camera_model, obj, img, image_size)
+        d0 = start_terms(camera_model)
+    else:
+        K0, rv0, tv0 = zhang_initialisation(obj, img)
+        d0 = np.zeros(nd)
     if guess is not None:
-        K0 = np.asarray(guess.K, float)
+        K0, d0 = np.asarray(guess.K, float), guess.dist_for(camera_model)
     packed = _pack_parameters(K0, d0, rv0, tv0)
     warp_basis = None
     if board_deformation:
@@ -162,13 +169,17 @@ def calibrate_torch(
         packed = np.concatenate([packed, np.zeros(2)])
     theta = torch.as_tensor(packed, dtype=torch.float64, device=device)
     residual = _reprojection_residual(
-        obj, img, nd, fisheye=camera_model == "fisheye", device=device, warp_basis=warp_basis
+        obj, img, camera_model, nd, device=device, warp_basis=warp_basis
     )
-    theta, r, cost = _levenberg_marquardt(residual, theta, iterations)
-    cov = _parameter_covariance(residual, theta, r, cost)
+    m_data = 2 * sum(len(o) for o in obj)
+    if camera_model.startswith("splined_"):
+        residual = _spline_regularised(residual, nd, float(K0[0, 0]))
+    theta, r, _ = _levenberg_marquardt(residual, theta, iterations)
+    data_cost = float(r[:m_data] @ r[:m_data])
+    cov = _parameter_covariance(residual, theta, r, data_cost, m_data)
     p = theta.detach().cpu().numpy()
     std_all = np.sqrt(np.clip(np.diag(cov.detach().cpu().numpy()), 0, None))
-    res = r.detach().cpu().numpy().reshape(-1, 2)
+    res = r[:m_data].detach().cpu().numpy().reshape(-1, 2)
     per_view = np.split(res, np.cumsum([len(o) for o in obj])[:-1])
     view_rms = [float(np.sqrt(np.mean(np.sum(e**2, axis=1)))) for e in per_view]
     warp = {}
@@ -269,12 +280,105 @@ def _pack_parameters(
     )
 
 
+SPLINE_REGULARISATION = 0.01
+"""Weight of a splined model's values in its solve: each value ``v`` adds the residual
+``0.01 f v`` (px; ``f v`` is the pixel shift it makes at its knot)."""
+
+
+def _spline_regularised(residual: Residual, nd: int, f_px: float) -> Residual:
+    """``residual`` with the spline values appended as light residuals (:data:`SPLINE_REGULARISATION`).
+
+    Knots no corner reaches have no data: without this their columns of the
+    Jacobian are zero and the solve is singular. mrcal regularises its splined
+    models the same way; a value the corners determine moves by about
+    ``(0.01 f / (f √N))²`` of its own size for N corners in its patch, far below
+    their noise.
+    """
+    import torch
+
+    weight = SPLINE_REGULARISATION * f_px
+
+    def regularised(p: torch.Tensor) -> torch.Tensor:
+        return torch.cat([residual(p), weight * p[4 : 4 + nd]])
+
+    return regularised
+
+
+def _check_torch_model(camera_model: str) -> None:
+    """Refuse a family the torch solver does not calibrate."""
+    if camera_model == "omnidir" or (
+        camera_model not in CAMERA_MODELS and not is_central_model(camera_model)
+    ):
+        supported = ", ".join(m for m in CAMERA_MODELS if m != "omnidir")
+        raise CalibrationError(
+            f"the torch solver calibrates {supported} and splined; got {camera_model!r} "
+            "(the omnidirectional model is OpenCV's only)"
+        )
+
+
+def central_start(
+    camera_model: str,
+    obj: list[np.ndarray],
+    img: list[np.ndarray],
+    image_size: tuple[int, int],
+) -> tuple[np.ndarray, list[np.ndarray], list[np.ndarray]]:
+    """Start a central model: its focal length by a scan, the poses by PnP at each.
+
+    Zhang's homographies assume a pinhole, and on a fisheye they start the focal
+    length 3x short, from where the joint solve of an EUCM model of a 160° lens
+    ended in a wrong minimum (0.61 px RMS against 0.14 px). Here the model is held
+    at its start terms (the stereographic mapping,
+    :func:`~camval.calibrate.central_models.start_terms`) with the principal point at
+    the image centre; for each of 41 focal lengths, geometric from 0.05 to 5 times
+    the image's half-diagonal, every view's corners are unprojected to rays, its
+    pose solved from those in front of the camera (``cv2.solvePnP`` on the rays'
+    tangent-plane coordinates), and the corners reprojected; the focal length with
+    the least squared reprojection error wins.
+
+    Returns
+    -------
+    K : ndarray of shape (3, 3)
+    rvecs, tvecs : lists of ndarray of shape (3,)
+    """
+    import cv2
+
+    d0 = start_terms(camera_model)
+    centre = ((image_size[0] - 1) / 2, (image_size[1] - 1) / 2)
+    half_diagonal = math.hypot(*image_size) / 2
+    best = (math.inf, None, [], [])
+    for f in half_diagonal * np.geomspace(0.05, 5.0, 41):
+        K = np.array([[f, 0.0, centre[0]], [0.0, f, centre[1]], [0.0, 0.0, 1.0]])
+        cost, rvecs, tvecs = 0.0, [], []
+        for o, p in zip(obj, img, strict=True):
+            rays = unproject_central(camera_model, p, K, d0)
+            front = rays[:, 2] > 0.05
+            if front.sum() < 6:
+                cost = math.inf
+                break
+            plane = rays[front, :2] / rays[front, 2:]
+            ok, rv, tv = cv2.solvePnP(o[front], plane, np.eye(3), None)
+            R, _ = cv2.Rodrigues(rv)
+            back = project_central(camera_model, o @ R.T + tv.ravel(), K, d0)
+            err = np.where(np.isfinite(back), back - p, half_diagonal)
+            cost += float(np.sum(err**2)) if ok else math.inf
+            rvecs.append(rv.ravel())
+            tvecs.append(tv.ravel())
+        if cost < best[0]:
+            best = (cost, K, rvecs, tvecs)
+    if best[1] is None:
+        raise CalibrationError(
+            f"no focal length starts the {camera_model} model: too few corners in front of "
+            "the camera in some view"
+        )
+    return best[1], best[2], best[3]
+
+
 def _reprojection_residual(
     obj: list[np.ndarray],
     img: list[np.ndarray],
+    camera_model: str,
     nd: int,
     *,
-    fisheye: bool,
     device: str,
     warp_basis: np.ndarray | None = None,
 ) -> Residual:
@@ -284,10 +388,11 @@ def _reprojection_residual(
     ----------
     obj, img : lists of ndarray of shapes (N, 3) and (N, 2)
         Every view's board corners (mm) and their pixels.
+    camera_model : str
+        ``fisheye`` (Kannala-Brandt), a Brown-Conrady family, or a model of
+        :mod:`camval.calibrate.central_models`.
     nd : int
         Number of distortion terms.
-    fisheye : bool
-        Kannala-Brandt projection; else OpenCV's Brown-Conrady family.
     device : str
         Torch device.
     warp_basis : ndarray of shape (N_all, 2), optional
@@ -312,6 +417,7 @@ def _reprojection_residual(
     U = torch.as_tensor(np.concatenate(img), dtype=dt, device=device)
     view_of = torch.as_tensor(np.repeat(np.arange(nv), counts), device=device)
     B = None if warp_basis is None else torch.as_tensor(warp_basis, dtype=dt, device=device)
+    central = is_central_model(camera_model)
 
     def residual(p: torch.Tensor) -> torch.Tensor:
         fx, fy, cx, cy = p[0], p[1], p[2], p[3]
@@ -322,8 +428,10 @@ def _reprojection_residual(
         # Bow the board along its z by the warp terms, the last two parameters
         Xb = X if B is None else torch.cat([X[:, :2], X[:, 2:] + B @ p[-2:, None]], dim=1)
         Xc = torch.einsum("nij,nj->ni", R, Xb) + tvec[view_of]
+        if central:
+            return (project_central_torch(camera_model, Xc, p[: 4 + nd]) - U).reshape(-1)
         xy = Xc[:, :2] / Xc[:, 2:3]
-        if fisheye:
+        if camera_model == "fisheye":
             params = torch.cat([torch.stack([fx, fy, cx, cy]), dist])
             uv = distort_points_kannala_brandt(xy, params)
         else:
@@ -388,7 +496,7 @@ def _levenberg_marquardt(
 
 
 def _parameter_covariance(
-    residual: Residual, theta: torch.Tensor, r: torch.Tensor, cost: float
+    residual: Residual, theta: torch.Tensor, r: torch.Tensor, cost: float, m_data: int
 ) -> torch.Tensor:
     """``σ² (JᵀJ)⁻¹`` of every parameter at the solution, ``σ² = cost / (m - n)``.
 
@@ -398,11 +506,14 @@ def _parameter_covariance(
     Parameters
     ----------
     residual : callable
-        The residual function (:func:`_reprojection_residual`).
+        The residual function (:func:`_reprojection_residual`, with a splined
+        model's regularisation appended).
     theta, r : tensor
         The solution and its residuals.
     cost : float
-        Their sum of squares.
+        The corners' sum of squares (the regularisation's left out).
+    m_data : int
+        The corners' residual count ``m``.
 
     Returns
     -------
@@ -410,9 +521,9 @@ def _parameter_covariance(
     """
     import torch
 
-    m, n = r.numel(), theta.numel()
+    n = theta.numel()
     J = torch.func.jacfwd(residual)(theta)
-    sigma2 = cost / max(m - n, 1)
+    sigma2 = cost / max(m_data - n, 1)
     # columns scaled to unit norm, then the SVD of J itself: an unscaled JᵀJ of a
     # rational model reaches condition numbers of 1e20, and a pseudo-inverse of even
     # the scaled JᵀJ (its condition squared) drops the weak directions of a rational
@@ -429,9 +540,12 @@ def _parameter_covariance(
 
 def _intrinsic_std(std_all: np.ndarray, camera_model: str, nd: int) -> dict[str, float]:
     """Name the standard deviation of each intrinsic (the first ``4 + nd`` of ``std_all``)."""
-    names = ["fx", "fy", "cx", "cy"] + (
-        ["k1", "k2", "k3", "k4"] if camera_model == "fisheye" else _INTRINSIC_NAMES[4 : 4 + nd]
-    )
+    if is_central_model(camera_model):
+        names = list(central_names(camera_model))
+    else:
+        names = ["fx", "fy", "cx", "cy"] + (
+            ["k1", "k2", "k3", "k4"] if camera_model == "fisheye" else _INTRINSIC_NAMES[4 : 4 + nd]
+        )
     return {name: float(s) for name, s in zip(names, std_all[: 4 + nd], strict=True)}
 
 

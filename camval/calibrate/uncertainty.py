@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from camval.calibrate.central_models import central_names, is_central_model, project_central_torch
 from camval.calibrate.results import _INTRINSIC_NAMES, CalibrationError
 
 __all__ = [
@@ -60,6 +61,8 @@ def intrinsic_names_for(camera_model: str, n_dist: int) -> tuple[str, ...]:
         return _FISHEYE_NAMES
     if camera_model == "omnidir":
         return _OMNIDIR_NAMES
+    if is_central_model(camera_model):
+        return central_names(camera_model)
     return tuple(_INTRINSIC_NAMES[: 4 + n_dist])
 
 
@@ -90,13 +93,19 @@ def view_jacobian(
     tvec: np.ndarray,
     xi: float | None = None,
 ) -> ViewJacobian:
-    """Project one view's corners (N, 3) and take OpenCV's analytic derivatives."""
+    """Project one view's corners (N, 3) and take OpenCV's analytic derivatives.
+
+    A model of :mod:`camval.calibrate.central_models` has its derivatives from
+    torch's forward-mode autograd instead.
+    """
     import cv2
 
     obj = np.ascontiguousarray(corners_mm, dtype=np.float64)
     r = np.asarray(rvec, dtype=np.float64).reshape(3)
     t = np.asarray(tvec, dtype=np.float64).reshape(3)
     dist = np.asarray(dist, dtype=np.float64)
+    if is_central_model(camera_model):
+        return _central_view_jacobian(camera_model, obj, K, dist, r, t)
     if camera_model == "fisheye":
         p, jac = cv2.fisheye.projectPoints(obj.reshape(-1, 1, 3), r, t, K, dist)
         # columns: f (2), c (2), k (4), rvec (3), tvec (3), alpha (1, fixed)
@@ -110,6 +119,33 @@ def view_jacobian(
     # columns: rvec (3), tvec (3), f (2), c (2), dist (as many as given)
     intr = np.concatenate([jac[:, 6:10], jac[:, 10 : 10 + len(dist)]], axis=1)
     return ViewJacobian(p.reshape(-1, 2), intr, jac[:, :6])
+
+
+def _central_view_jacobian(
+    camera_model: str,
+    obj: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    rvec: np.ndarray,
+    tvec: np.ndarray,
+) -> ViewJacobian:
+    """:func:`view_jacobian` of a central model, by autograd through its torch projection."""
+    import torch
+    from kornia.geometry.conversions import axis_angle_to_rotation_matrix
+
+    X = torch.as_tensor(obj, dtype=torch.float64)
+    intr = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dist])
+    n_intr = len(intr)
+
+    def pixels(theta: torch.Tensor) -> torch.Tensor:
+        R = axis_angle_to_rotation_matrix(theta[n_intr : n_intr + 3][None])[0]
+        Xc = X @ R.T + theta[n_intr + 3 :]
+        return project_central_torch(camera_model, Xc, theta[:n_intr]).reshape(-1)
+
+    theta = torch.as_tensor(np.concatenate([intr, rvec, tvec]), dtype=torch.float64)
+    jac = torch.func.jacfwd(pixels)(theta).numpy()
+    px = pixels(theta).detach().numpy().reshape(-1, 2)
+    return ViewJacobian(px, jac[:, :n_intr], jac[:, n_intr:])
 
 
 def reprojection_jacobian(

@@ -41,12 +41,24 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--target", required=True, help="shipped target name or a target .toml")
     p.add_argument(
         "--camera-model",
-        choices=["pinhole5", "rational8", "thinprism12", "fisheye", "omnidir", "auto"],
+        choices=[
+            "pinhole5",
+            "rational8",
+            "thinprism12",
+            "fisheye",
+            "omnidir",
+            "ds",
+            "eucm",
+            "splined",
+            "auto",
+        ],
         default=None,
-        help="default: the --guess file's model, else pinhole5; auto: the family with the "
-        "fewest parameters whose cross-validation agrees with its uncertainty and whose "
-        "residuals show no structure over the image",
+        help="default: the --guess file's model, else pinhole5; ds (double sphere), eucm and "
+        "splined (mrcal's splined stereographic, see --spline-*) are fitted by the torch "
+        "solver; auto: the family with the fewest parameters whose cross-validation agrees "
+        "with its uncertainty and whose residuals show no structure over the image",
     )
+    add_spline_arguments(p)
     p.add_argument(
         "--guess",
         default=None,
@@ -61,7 +73,13 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         help="also write the calibration as colmap (cameras.txt), mrcal "
         "(calibration.cameramodel), kalibr (camchain.yaml); opencv is calibration.yaml",
     )
-    p.add_argument("--solver", choices=["opencv", "torch"], default="opencv")
+    p.add_argument(
+        "--solver",
+        choices=["opencv", "torch"],
+        default=None,
+        help="OpenCV's calibrator or camval's torch/kornia one (default: opencv, torch for "
+        "the models OpenCV lacks)",
+    )
     p.add_argument(
         "--board-deformation",
         action="store_true",
@@ -114,7 +132,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from camval.calibrate.io import write_calibration
-    from camval.calibrate.opencv import CameraIntrinsics, InitialIntrinsics
+    from camval.calibrate.opencv import CameraIntrinsics
     from camval.calibrate.projection_uncertainty import uncertainty_or_none
     from camval.calibrate.robust import calibrate_robust
     from camval.detect.corner_files import DETECTIONS_NAME, write_detections
@@ -122,12 +140,10 @@ def _calibrate(args: argparse.Namespace) -> int:
     from camval.models.camera_export import export_camera, read_camera
     from camval.targets.definitions import load_target
 
-    options = _solve_options(args)
     formats = _export_formats(args.export)
     guess_file = None if args.guess is None else read_camera(args.guess)
-    model = args.camera_model or (
-        guess_file.camera.camera_model if guess_file is not None else "pinhole5"
-    )
+    model = _camera_model(args, guess_file)
+    options = _solve_options(args)
     if model == "auto" and guess_file is not None:
         raise CamvalError(
             "--camera-model auto chooses the family, a --guess starts one: give one of them"
@@ -137,15 +153,9 @@ def _calibrate(args: argparse.Namespace) -> int:
             _check_exportable(fmt, model)
     target = load_target(args.target)
     detections, size = _detections(args, target)
-    guess = None
-    if guess_file is not None:
-        cam = guess_file.camera
-        if tuple(cam.image_size) != tuple(size):
-            raise CamvalError(
-                f"{args.guess}: the guess is for {cam.image_size[0]} x {cam.image_size[1]} px "
-                f"images, these are {size[0]} x {size[1]}: give a guess for this camera"
-            )
-        guess = InitialIntrinsics(cam.K, cam.dist, cam.xi)
+    if model == "splined":
+        model = _splined_model(args, detections, target, size)
+    guess = _guess(args.guess, guess_file, size)
     extra: dict[str, Any] = {}
     how: dict[str, Any] = {"camera_model": model, "solver": args.solver, "device": args.device}
     chosen = None
@@ -258,14 +268,15 @@ def _print_choice(choice: dict[str, Any]) -> None:
 
     print(
         "family        parameters  RMS px  cross-val px  predicted px  verdict       "
-        "structure px  p"
+        "structure px  p       noise p"
     )
     for row in choice["table"]:
         print(
             f"{row['name']:13s} {row['parameters']:10d}  {num(row['rms_px']):>6}  "
             f"{num(row['cross_validation_rms_px']):>12}  {num(row['predicted_rms_px']):>12}  "
             f"{row['cross_validation_verdict']:12s}  {num(row['structured_residual_px']):>12}  "
-            f"{num(row['structure_p_value'], '.2g')}"
+            f"{num(row['structure_p_value'], '.2g'):7s} "
+            f"{num(row['excess_residual_p_value'], '.2g')}"
         )
     print(f"chosen: {choice['reason']}")
 
@@ -308,6 +319,69 @@ def _cross_validation_line(cvd: dict[str, Any]) -> str:
     )
 
 
+def _guess(path: str | None, guess_file: Any, size: tuple[int, int]) -> Any:
+    """Return the ``--guess`` file's intrinsics as a start (``InitialIntrinsics``), or None."""
+    from camval.calibrate.opencv import InitialIntrinsics
+    from camval.errors import CamvalError
+
+    if guess_file is None:
+        return None
+    cam = guess_file.camera
+    if tuple(cam.image_size) != tuple(size):
+        raise CamvalError(
+            f"{path}: the guess is for {cam.image_size[0]} x {cam.image_size[1]} px "
+            f"images, these are {size[0]} x {size[1]}: give a guess for this camera"
+        )
+    return InitialIntrinsics(cam.K, cam.dist, cam.xi)
+
+
+def add_spline_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the splined model's options (mrcal's ``LENSMODEL_SPLINED_STEREOGRAPHIC``)."""
+    p.add_argument(
+        "--spline-order", type=int, choices=[2, 3], default=3, help="B-spline order (default 3)"
+    )
+    p.add_argument("--spline-nx", type=int, default=16, help="knots across the image (default 16)")
+    p.add_argument("--spline-ny", type=int, default=12, help="knots down the image (default 12)")
+    p.add_argument(
+        "--spline-fov-x-deg",
+        type=float,
+        default=None,
+        help="horizontal field the knots span, degrees (default: the field the views' "
+        "image spans under a first EUCM fit, with a margin)",
+    )
+
+
+def _camera_model(args: argparse.Namespace, guess_file: Any) -> str:
+    """Return the family asked (or the guess's); set ``args.solver`` where left to choose."""
+    from camval.calibrate.central_models import is_central_model
+    from camval.errors import CamvalError
+
+    model = args.camera_model or (
+        guess_file.camera.camera_model if guess_file is not None else "pinhole5"
+    )
+    central = model == "splined" or is_central_model(model)
+    if args.solver is None:
+        args.solver = "torch" if central else "opencv"
+    elif central and args.solver != "torch":
+        raise CamvalError(
+            f"--camera-model {model} is fitted by camval's torch solver (OpenCV has no such "
+            "model): drop --solver opencv"
+        )
+    return model
+
+
+def _splined_model(
+    args: argparse.Namespace, detections: list[Any], target: Any, size: tuple[int, int]
+) -> str:
+    """Name the splined model from ``--spline-*`` (the field from the views if not given)."""
+    from camval.calibrate.central_models import splined_fov_x_deg, splined_model_name
+
+    fov = args.spline_fov_x_deg
+    if fov is None:
+        fov = splined_fov_x_deg(detections, target.corners_mm, size)
+    return splined_model_name(args.spline_order, args.spline_nx, args.spline_ny, fov)
+
+
 def _solve_options(args: argparse.Namespace) -> dict[str, Any]:
     """Return ``--board-deformation`` and ``--reject-outliers`` as solve options, or refuse."""
     from camval.errors import CamvalError
@@ -339,7 +413,7 @@ _EXPORT_NAMES = {
 _EXPORTABLE = {
     "colmap": ("pinhole5", "rational8", "fisheye"),
     "mrcal": ("pinhole5", "rational8", "thinprism12"),
-    "kalibr": ("fisheye", "omnidir"),
+    "kalibr": ("fisheye", "omnidir", "ds", "eucm"),
 }
 
 

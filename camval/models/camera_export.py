@@ -7,7 +7,9 @@ documentation; no tool's code is used or copied):
     OpenCV FileStorage YAML: ``camera_matrix``, ``distortion_coefficients``,
     ``image_width``, ``image_height``, plus camval's ``camera_model`` and
     ``pixel_pitch_mm`` (and ``xi`` for Mei's model) so that ``camval check-model
-    --claimed`` reads it back. Pixel centres at integers: the principal point of a
+    --claimed`` reads it back. The double sphere, EUCM and splined models are
+    written the same way, their terms as the ``distortion_coefficients``
+    (:mod:`camval.calibrate.central_models`); OpenCV itself cannot project them. Pixel centres at integers: the principal point of a
     centred sensor is ((W-1)/2, (H-1)/2), camval's own convention.
 ``colmap``
     COLMAP ``cameras.txt`` (https://colmap.github.io/format.html, models as listed
@@ -24,11 +26,16 @@ documentation; no tool's code is used or copied):
     zeros here) and ``imagersize`` [W, H]. ``LENSMODEL_OPENCV4/5/8/12`` are OpenCV's
     Brown-Conrady models term for term, with the same pixel-centre convention: mrcal's
     own ``mrcal-from-ros`` converts an OpenCV/ROS model "with no changes to the
-    content" (manual page, mrcal 2.4).
+    content" (manual page, mrcal 2.4). ``LENSMODEL_SPLINED_STEREOGRAPHIC_order=O_Nx=X_
+    Ny=Y_fov_x_deg=F`` is camval's ``splined_...`` model value for value (fx fy cx
+    cy, then the spline's values in mrcal's order; tested against mrcal's own
+    ``project``).
 ``kalibr``
     Kalibr camchain YAML (https://github.com/ethz-asl/kalibr/wiki/yaml-formats and
     the wiki's "supported models" page): ``cam0`` with ``camera_model`` (pinhole /
-    omni), ``intrinsics`` (pinhole: fu fv pu pv; omni: xi fu fv pu pv),
+    omni / ds / eucm), ``intrinsics`` (pinhole: fu fv pu pv; omni: xi fu fv pu pv;
+    ds: xi alpha fu fv pu pv; eucm: alpha beta fu fv pu pv, with distortion
+    ``none``),
     ``distortion_model`` (radtan: k1 k2 p1 p2; equidistant: k1 k2 k3 k4, OpenCV's
     fisheye) and ``resolution`` [W, H]. Same pixel-centre convention as OpenCV
     (``mrcal-to-kalibr`` and ``mrcal-from-kalibr`` copy the numbers unchanged).
@@ -50,9 +57,12 @@ from typing import Any
 
 import numpy as np
 
+from camval.calibrate.central_models import is_central_model
 from camval.calibrate.opencv import CameraIntrinsics
+from camval.calibrate.results import n_dist
 from camval.errors import CamvalError
 from camval.fileio import file_path_problem
+from camval.models.camchain_text import parse_camchain
 from camval.models.camera_fit import FittedCameraModel
 
 __all__ = [
@@ -67,8 +77,14 @@ __all__ = [
 EXPORT_FORMATS: dict[str, tuple[str, ...]] = {
     "opencv": ("pinhole5", "rational8", "thinprism12", "fisheye", "omnidir"),
     "colmap": ("SIMPLE_RADIAL", "RADIAL", "OPENCV", "FULL_OPENCV", "OPENCV_FISHEYE"),
-    "mrcal": ("LENSMODEL_OPENCV4", "LENSMODEL_OPENCV5", "LENSMODEL_OPENCV8", "LENSMODEL_OPENCV12"),
-    "kalibr": ("pinhole-radtan", "pinhole-equi", "omni-radtan"),
+    "mrcal": (
+        "LENSMODEL_OPENCV4",
+        "LENSMODEL_OPENCV5",
+        "LENSMODEL_OPENCV8",
+        "LENSMODEL_OPENCV12",
+        "LENSMODEL_SPLINED_STEREOGRAPHIC",
+    ),
+    "kalibr": ("pinhole-radtan", "pinhole-equi", "omni-radtan", "ds-none", "eucm-none"),
 }
 _SUFFIX = {"opencv": ".yaml", "colmap": ".txt", "mrcal": ".cameramodel", "kalibr": ".yaml"}
 _NAMES = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4")
@@ -282,7 +298,7 @@ def export_camera(
 
 
 def _opencv(cam: CameraIntrinsics, pitch_mm: float | None) -> tuple[str, Callable[[Path], None]]:
-    if cam.camera_model not in EXPORT_FORMATS["opencv"]:
+    if cam.camera_model not in EXPORT_FORMATS["opencv"] and not is_central_model(cam.camera_model):
         raise _cannot("opencv", f"the {cam.camera_model!r} model")
 
     def write(p: Path) -> None:
@@ -330,7 +346,13 @@ def _read_opencv(p: Path) -> CameraFile:
             f"{p}: needs camera_matrix, distortion_coefficients, image_width and image_height"
         )
     dist = np.asarray(dist, float).ravel()
-    if family not in EXPORT_FORMATS["opencv"]:
+    if family is not None and is_central_model(family):
+        if len(dist) != n_dist(family):
+            raise CameraExportError(
+                f"{p}: a {family} model has {n_dist(family)} distortion_coefficients, "
+                f"got {len(dist)}"
+            )
+    elif family not in EXPORT_FORMATS["opencv"]:
         family = {8: "rational8", 12: "thinprism12", 14: "thinprism12"}.get(len(dist), "pinhole5")
     cam = CameraIntrinsics(family, np.asarray(K, float), dist, (int(w), int(h)), xi_v)
     return CameraFile(cam, "opencv", family, p, pitch_v)
@@ -425,11 +447,15 @@ def _read_colmap(p: Path) -> CameraFile:
 
 
 def _mrcal(cam: CameraIntrinsics, _pitch: float | None) -> tuple[str, Callable[[Path], None]]:
-    if cam.camera_model not in ("pinhole5", "rational8", "thinprism12"):
+    splined = cam.camera_model.startswith("splined_")
+    if cam.camera_model not in ("pinhole5", "rational8", "thinprism12") and not splined:
         raise _cannot("mrcal", f"the {cam.camera_model!r} model")
     _check_square("mrcal", cam.K)
-    t = _brown(cam.dist)
-    if _nonzero(t, ("s1", "s2", "s3", "s4")):
+    t = _brown(cam.dist) if not splined else {}
+    if splined:
+        model = "LENSMODEL_SPLINED_STEREOGRAPHIC_" + cam.camera_model[len("splined_") :]
+        n = len(cam.dist)
+    elif _nonzero(t, ("s1", "s2", "s3", "s4")):
         model, n = "LENSMODEL_OPENCV12", 12
     elif _nonzero(t, ("k4", "k5", "k6")):
         model, n = "LENSMODEL_OPENCV8", 8
@@ -438,7 +464,8 @@ def _mrcal(cam: CameraIntrinsics, _pitch: float | None) -> tuple[str, Callable[[
     else:
         model, n = "LENSMODEL_OPENCV4", 4
     K = cam.K
-    intr = [K[0, 0], K[1, 1], K[0, 2], K[1, 2], *(t[k] for k in _NAMES[:n])]
+    terms = list(cam.dist) if splined else [t[k] for k in _NAMES[:n]]
+    intr = [K[0, 0], K[1, 1], K[0, 2], K[1, 2], *terms]
     w, h = cam.image_size
     text = (
         "# mrcal camera model written by camval (intrinsics only; extrinsics are identity)\n"
@@ -464,6 +491,8 @@ def _read_mrcal(p: Path) -> CameraFile:
         raise CameraExportError(
             f"{p}: not an mrcal .cameramodel (a dict with lensmodel, intrinsics, imagersize)"
         ) from None
+    if isinstance(model, str) and model.startswith("LENSMODEL_SPLINED_STEREOGRAPHIC_"):
+        return _read_mrcal_splined(p, model, intr, (w, h))
     n = {"LENSMODEL_OPENCV4": 4, "LENSMODEL_OPENCV5": 5, "LENSMODEL_OPENCV8": 8}
     n["LENSMODEL_OPENCV12"] = 12
     if model not in n:
@@ -478,6 +507,25 @@ def _read_mrcal(p: Path) -> CameraFile:
     else:
         family, dist = ("rational8" if n[model] == 8 else "thinprism12"), rest
     return CameraFile(CameraIntrinsics(family, K, dist, (w, h)), "mrcal", model, p)
+
+
+def _read_mrcal_splined(
+    p: Path, model: str, intr: list[float], size: tuple[int, int]
+) -> CameraFile:
+    from camval.calibrate.splined import SplinedModelError, parse_lensmodel
+
+    try:
+        config = parse_lensmodel(model)
+    except SplinedModelError as exc:
+        raise CameraExportError(f"{p}: {exc}") from None
+    if len(intr) != 4 + config.n_values:
+        raise CameraExportError(
+            f"{p}: {model} needs {4 + config.n_values} intrinsics, got {len(intr)}"
+        )
+    fx, fy, cx, cy = intr[:4]
+    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    name = "splined_" + model[len("LENSMODEL_SPLINED_STEREOGRAPHIC_") :]
+    return CameraFile(CameraIntrinsics(name, K, np.array(intr[4:]), size), "mrcal", model, p)
 
 
 # --- Kalibr camchain ----------------------------------------------------------------
@@ -495,6 +543,11 @@ def _kalibr(cam: CameraIntrinsics, _pitch: float | None) -> tuple[str, Callable[
         proj, distm, intr = "omni", "radtan", [float(cam.xi or 0.0), fx, fy, cx, cy]
         coeffs = [float(v) for v in cam.dist[:4]]
         native = "omni-radtan"
+    elif cam.camera_model in ("ds", "eucm"):
+        # Kalibr's ds: [xi alpha fu fv pu pv]; eucm: [alpha beta fu fv pu pv]; camval's order
+        proj, distm, coeffs = cam.camera_model, "none", []
+        intr = [*(float(v) for v in cam.dist[:2]), fx, fy, cx, cy]
+        native = f"{proj}-none"
     elif cam.camera_model in ("pinhole5", "rational8", "thinprism12"):
         t = _brown(cam.dist)
         dropped = _nonzero(t, _NAMES[4:])
@@ -522,47 +575,9 @@ def _kalibr(cam: CameraIntrinsics, _pitch: float | None) -> tuple[str, Callable[
     return native, _write_text(text)
 
 
-def _kalibr_doc(text: str) -> dict[str, Any]:
-    """Parse a camchain: PyYAML where installed, else the flat subset Kalibr writes.
-
-    PyYAML is not a camval dependency; without it, block mappings of ``key: value``
-    lines and flow lists ``[a, b, ...]`` are read (what both camval and Kalibr write
-    for the intrinsics), and block lists (Kalibr's ``T_cn_cnm1`` rows) are skipped.
-    """
-    try:
-        import yaml
-    except ImportError:
-        pass
-    else:
-        try:
-            return yaml.safe_load(text)
-        except yaml.YAMLError as exc:
-            raise ValueError(str(exc)) from None
-    doc: dict[str, Any] = {}
-    cam: dict[str, Any] | None = None
-    for raw in text.splitlines():
-        line = raw.split("#", 1)[0].rstrip()
-        if not line.strip() or line.lstrip().startswith("-"):
-            continue
-        key, sep, value = line.strip().partition(":")
-        if not sep:
-            raise ValueError(f"not a 'key: value' line: {raw!r}")
-        value = value.strip()
-        if not line.startswith((" ", "\t")):
-            cam = doc.setdefault(key, {})
-            continue
-        if cam is None:
-            raise ValueError(f"an indented line before any camera: {raw!r}")
-        if value.startswith("[") and value.endswith("]"):
-            cam[key] = [v.strip() for v in value[1:-1].split(",") if v.strip()]
-        else:
-            cam[key] = value
-    return doc
-
-
 def _read_kalibr(p: Path) -> CameraFile:
     try:
-        c = _kalibr_doc(p.read_text())["cam0"]
+        c = parse_camchain(p.read_text())["cam0"]
         proj, distm = c["camera_model"], c["distortion_model"]
         intr = [float(v) for v in c["intrinsics"]]
         coeffs = np.array([float(v) for v in c["distortion_coeffs"]])
@@ -575,6 +590,12 @@ def _read_kalibr(p: Path) -> CameraFile:
     native = f"{proj}-{'equi' if distm == 'equidistant' else distm}"
     if native not in EXPORT_FORMATS["kalibr"]:
         raise _unread(p, "kalibr", native)
+    if proj in ("ds", "eucm"):
+        if len(intr) != 6 or len(coeffs) != 0:
+            raise CameraExportError(f"{p}: {native} needs 6 intrinsics and no distortion_coeffs")
+        K = np.array([[intr[2], 0.0, intr[4]], [0.0, intr[3], intr[5]], [0.0, 0.0, 1.0]])
+        cam = CameraIntrinsics(proj, K, np.array(intr[:2]), (w, h))
+        return CameraFile(cam, "kalibr", native, p)
     xi = None
     if proj == "omni":
         xi, intr = intr[0], intr[1:]

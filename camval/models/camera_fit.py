@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from camval.calibrate.central_models import start_terms
 from camval.errors import CamvalError
 from camval.models.camera_mapping import PINHOLE_FAMILIES, mapping_problems, project_rays
 from camval.optics.prescription import Prescription
@@ -65,7 +66,13 @@ MODEL_FAMILIES: dict[str, tuple[str, tuple[str, ...], int]] = {
     ),
     "fisheye": ("fisheye", ("k1", "k2", "k3", "k4"), 4),
     "omnidir": ("omnidir", ("k1", "k2", "p1", "p2"), 4),
+    "ds": ("ds", ("xi", "alpha"), 2),
+    "eucm": ("eucm", ("alpha", "beta"), 2),
+    "splined": ("splined", (), 0),
 }
+"""The splined model's family is named with its options at fit time
+(:func:`splined_for_field`), its spline values all free and its focal length held
+at the lens's (the spline holds any scale)."""
 _OPENCV_ORDER = {
     5: ("k1", "k2", "p1", "p2", "k3"),
     8: ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6"),
@@ -73,6 +80,7 @@ _OPENCV_ORDER = {
     4: ("k1", "k2", "k3", "k4"),
 }
 _OMNIDIR_ORDER = ("k1", "k2", "p1", "p2")
+_CENTRAL_ORDER = {"ds": ("xi", "alpha"), "eucm": ("alpha", "beta")}
 # the model each nested family starts from
 _WARM_START = {
     "pinhole_k1": "pinhole0",
@@ -149,7 +157,9 @@ class FittedCameraModel:
             "cx": float(self.K[0, 2]),
             "cy": float(self.K[1, 2]),
         }
-        order = _OMNIDIR_ORDER if self.camera_model == "omnidir" else _OPENCV_ORDER[len(self.dist)]
+        if self.name == "splined":
+            return out  # the spline values are in dist, too many to name
+        order = _order(self.name, len(self.dist))
         for key in MODEL_FAMILIES[self.name][1]:
             out[key] = float(self.dist[order.index(key)])
         if self.xi is not None:
@@ -163,6 +173,7 @@ class FittedCameraModel:
             "camera_model": self.camera_model,
             "parameter_count": self.parameter_count,
             "parameters": self.parameters,
+            "dist": None if self.dist is None else [float(v) for v in self.dist],
             "usable": self.usable,
             "max_residual_px": self.max_residual_px,
             "rms_residual_px": self.rms_residual_px,
@@ -405,17 +416,22 @@ def _fit_family(
             f"fisheye projectPoints divides by z and cannot image rays at or beyond 90°"
         )
         return _unusable(name, why, time.perf_counter() - t0)
-    x0 = _initial(name, f0_px, solutions)
-    x = _fit(name, x0, s, pp)
-    solutions[name] = x
-    K, dist, xi = _unpack(name, x, pp)
+    if name == "splined":
+        K, dist, xi = _fit_splined(s, f0_px, pp)
+        family = _splined_name(dist, s)
+        dist = dist.values
+    else:
+        x0 = _initial(name, f0_px, solutions)
+        x = _fit(name, x0, s, pp)
+        solutions[name] = x
+        K, dist, xi = _unpack(name, x, pp)
     err = np.linalg.norm(project_rays(family, s.rays, K, dist, xi) - s.uv, axis=-1)
     err = np.where(np.isfinite(err), err, np.inf)
     mono, probs = mapping_problems(family, K, dist, xi, s.max_field_rad, lines=s.lines, rays=s.rays)
     return FittedCameraModel(
         name=name,
         camera_model=family,
-        parameter_count=1 + len(free) + (1 if name == "omnidir" else 0),
+        parameter_count=len(dist) if name == "splined" else 1 + len(free) + (name == "omnidir"),
         K=K,
         dist=dist,
         xi=xi,
@@ -427,6 +443,53 @@ def _fit_family(
         problems=probs,
         fit_seconds=time.perf_counter() - t0,
     )
+
+
+@dataclass(frozen=True)
+class _SplineFit:
+    config: Any  # camval.calibrate.splined.SplineConfig
+    values: np.ndarray  # (2 nx ny,)
+
+
+def _splined_name(fit: _SplineFit, _s: _Samples) -> str:
+    """Camval's name of the fitted splined model (its options)."""
+    c = fit.config
+    return "splined_" + c.lensmodel()[len("LENSMODEL_SPLINED_STEREOGRAPHIC_") :]
+
+
+def _fit_splined(
+    s: _Samples, f0_px: float, pp: tuple[float, float], nx: int = 16
+) -> tuple[np.ndarray, _SplineFit, None]:
+    """Fit mrcal's splined model to the samples: a linear least-squares solve.
+
+    The focal length is held at the lens's paraxial one (``fx = fy = f0``, the
+    stereographic ``2 tan(θ/2)`` has unit slope on the axis) and the principal point
+    at the sensor's; the pixels are then linear in the spline values, solved at
+    once (the least-norm solution: knots no sample reaches stay at zero). The
+    knots span the samples: ``fov_x_deg`` from the widest horizontal stereographic
+    coordinate (5 % margin, :func:`camval.calibrate.splined.fov_x_for`), and as
+    many rows of knots as the widest vertical one needs at that spacing.
+    """
+    from camval.calibrate.splined import SplineConfig, fov_x_for, project_splined
+
+    r = s.rays / np.linalg.norm(s.rays, axis=1, keepdims=True)
+    u = 2.0 * r[:, :2] / (1.0 + r[:, 2:3])
+    half_x = 2.0 * math.atan(float(np.abs(u[:, 0]).max()) / 2.0)
+    base = SplineConfig(order=3, nx=nx, ny=nx, fov_x_deg=fov_x_for(half_x))
+    margin = 2
+    ny = max(4, math.ceil(2.0 * base.segments_per_u * float(np.abs(u[:, 1]).max()) * 1.05))
+    config = SplineConfig(order=3, nx=nx, ny=ny + 1 + margin, fov_x_deg=base.fov_x_deg)
+    K = np.array([[f0_px, 0.0, pp[0]], [0.0, f0_px, pp[1]], [0.0, 0.0, 1.0]])
+    head = np.array([f0_px, f0_px, pp[0], pp[1]])
+    zero = project_splined(s.rays, np.concatenate([head, np.zeros(config.n_values)]), config)
+    columns = np.empty((2 * len(s.rays), config.n_values))
+    for k in range(config.n_values):
+        unit = np.zeros(config.n_values)
+        unit[k] = 1.0
+        q = project_splined(s.rays, np.concatenate([head, unit]), config)
+        columns[:, k] = (q - zero).ravel()
+    values, *_ = np.linalg.lstsq(columns, (s.uv - zero).ravel(), rcond=None)
+    return K, _SplineFit(config, values), None
 
 
 def _needed_for(name: str, wanted: list[str]) -> bool:
@@ -507,7 +570,17 @@ def _initial(name: str, f0_px: float, solutions: dict[str, np.ndarray]) -> np.nd
     if name == "omnidir":
         # ξ = 1 images θ at f tan(θ/2): twice the paraxial focal length near the axis
         return np.array([2.0 * f0_px, 0.0, 0.0, 0.0, 0.0, 1.0])
+    if name in _CENTRAL_ORDER:
+        # the stereographic 2 f tan(θ/2), of focal f near the axis
+        return np.concatenate([[f0_px], start_terms(name)])
     return np.concatenate([[f0_px], np.zeros(len(free))])
+
+
+def _order(name: str, n: int) -> tuple[str, ...]:
+    """Names of a family's ``dist`` slots in order."""
+    if name in _CENTRAL_ORDER:
+        return _CENTRAL_ORDER[name]
+    return _OMNIDIR_ORDER if name == "omnidir" else _OPENCV_ORDER[n]
 
 
 def _unpack(
@@ -516,7 +589,7 @@ def _unpack(
     """K, dist (OpenCV order) and ξ of a parameter vector (f, free terms [, ξ])."""
     family, free, n = MODEL_FAMILIES[name]
     K = np.array([[x[0], 0.0, pp[0]], [0.0, x[0], pp[1]], [0.0, 0.0, 1.0]])
-    order = _OMNIDIR_ORDER if family == "omnidir" else _OPENCV_ORDER[n]
+    order = _order(name, n)
     dist = np.zeros(n)
     for i, key in enumerate(free):
         dist[order.index(key)] = x[1 + i]

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from camval.calibrate.central_models import is_central_model
 from camval.calibrate.opencv import project_points
 
 __all__ = ["PINHOLE_FAMILIES", "mapping_problems", "project_rays"]
@@ -182,8 +183,8 @@ def project_rays(
     """Pixels (N, 2) of camera-frame rays (N, 3); NaN where the model cannot image one."""
     pts = np.ascontiguousarray(rays, dtype=np.float64)
     behind = pts[:, 2] <= 1e-9
-    if camera_model == "omnidir":
-        behind = np.zeros(len(pts), bool)
+    if camera_model == "omnidir" or is_central_model(camera_model):
+        behind = np.zeros(len(pts), bool)  # these image past 90° (NaN where they cannot)
     pts = np.where(behind[:, None], np.array([0.0, 0.0, 1.0]), pts)
     out = project_points(camera_model, pts, np.zeros(3), np.zeros(3), K, dist, xi)
     out[behind] = np.nan

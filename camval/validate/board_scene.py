@@ -29,6 +29,7 @@ from camval.trace.mapping import NonCentrality, lens_truth, non_centrality
 from camval.trace.system import OpticalSystem
 from camval.validate.camera_choice import (
     CALIBRATED_FAMILIES,
+    VALIDATE_FITS,
     choose_camera_model,
     held_zero_terms,
 )
@@ -264,7 +265,7 @@ def designed_views(
     if chosen != "omnidir":
         if fit_table is None:
             fit_table = fit_camera_models(
-                system, sensor, distances_mm=[scene.nc.reference_distance_mm]
+                system, sensor, distances_mm=[scene.nc.reference_distance_mm], models=VALIDATE_FITS
             )
         name = fit_table.recommended
         fit = fit_table.model(name if name in CALIBRATED_FAMILIES.get(chosen, ()) else chosen)

@@ -10,6 +10,7 @@ from camval.trace.system import OpticalSystem
 __all__ = [
     "AUTO_CAMERA_TOLERANCE_PX",
     "CALIBRATED_FAMILIES",
+    "VALIDATE_FITS",
     "choose_camera_model",
     "held_zero_terms",
 ]
@@ -23,6 +24,10 @@ CALIBRATED_FAMILIES: dict[str, tuple[str, ...]] = {
     "fisheye": ("fisheye",),
     "rational8": ("rational8",),
 }
+
+# The fits validate's tables hold: OpenCV's families (validate calibrates with OpenCV;
+# the central models OpenCV lacks are for calibrate and lens camera-models)
+VALIDATE_FITS = tuple(n for n in MODEL_FAMILIES if n not in ("ds", "eucm", "splined"))
 
 # Largest model error (px, anywhere on the sensor) that --camera-model auto accepts:
 # a tenth of the smallest mapping floor validate measures (0.15 px RMS, wide-angle),
@@ -68,6 +73,7 @@ def choose_camera_model(
         sensor,
         distances_mm=None if distance_mm is None else [distance_mm],
         tolerance_px=tolerance_px,
+        models=VALIDATE_FITS,
     )
     family_of = {fit: fam for fam, fits in CALIBRATED_FAMILIES.items() for fit in fits}
     usable = [m for m in table.models if m.name in family_of and m.usable]

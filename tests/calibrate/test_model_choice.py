@@ -22,6 +22,7 @@ from camval.calibrate.model_choice import (
 from camval.calibrate.robust import calibrate_robust
 from camval.cli import main
 from tests.calibrate import crossval_sets as cs
+from tests.calibrate import zscore_sets as zs
 from tests.conftest import REAL_CAPTURES
 
 
@@ -58,22 +59,30 @@ def test_a_field_every_view_shares_is_structure_a_field_of_each_views_own_is_not
 
 
 def test_auto_takes_the_first_family_that_holds():
-    # a 70° fisheye: pinhole5 cannot follow it (its cross-validation fails); the
-    # fisheye family, with fewer parameters, holds and is taken
+    # a 70° fisheye (Kannala-Brandt): pinhole5 cannot follow it (its cross-validation
+    # fails). The double sphere passes cross-validation and the structure test but
+    # leaves residuals 26 % above the noise (0.168 px RMS against 0.134 px): the F
+    # test refuses it. EUCM, with 6 parameters, is 0.7 % above (p 0.011): it holds
+    # and is taken, before the fisheye family itself
     choice = choose_photo_model(cs.wrong_model(0), cs.BOARD.corners_mm, cs.SIZE)
     rows = {f.name: f for f in choice.table}
-    names = ["pinhole_k1", "pinhole_k1k2", "fisheye", "pinhole5", "rational8", "thinprism12"]
-    assert [f.name for f in choice.table] == names
-    assert [f.parameters for f in choice.table] == [5, 6, 8, 9, 12, 16]
+    names = ["pinhole_k1", "pinhole_k1k2", "ds", "eucm", "fisheye", "pinhole5", "rational8"]
+    assert [f.name for f in choice.table] == [*names, "thinprism12"]
+    assert [f.parameters for f in choice.table] == [5, 6, 6, 6, 8, 9, 12, 16]
+    ds = rows["ds"]
+    assert ds.cross_validation_verdict == "pass" and ds.structure_p_value > 0.1
+    assert ds.excess_residual_p_value < 1e-100 and not ds.holds
+    assert rows["eucm"].result.solver == "torch" and rows["eucm"].holds
+    assert rows["fisheye"].holds
     # the reduced models are pinhole5 with the rest held at zero
     k1k2 = rows["pinhole_k1k2"].result
     assert k1k2.camera_model == "pinhole5" and k1k2.held_zero == ("p1", "p2", "k3")
     assert np.all(k1k2.dist[2:] == 0.0)
     assert rows["pinhole5"].cross_validation_verdict == "fail" and not rows["pinhole5"].holds
-    assert choice.chosen == "fisheye" and rows["fisheye"].holds
-    assert choice.reason.startswith("fisheye (8 parameters): the first whose")
-    assert choice.reason.endswith("pinhole_k1, pinhole_k1k2 did not")
-    assert choice.result.camera_model == "fisheye"
+    assert choice.chosen == "eucm"
+    assert choice.reason.startswith("eucm (6 parameters): the first whose")
+    assert choice.reason.endswith("pinhole_k1, pinhole_k1k2, ds did not")
+    assert choice.result.camera_model == "eucm"
 
 
 def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
@@ -87,16 +96,20 @@ def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
     args = ["calibrate", *map(str, images), "--target", str(board), "--camera-model", "auto"]
     assert main([*args, "-o", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "chosen: pinhole5 (9 parameters)" in text and "fisheye" in text
+    assert "chosen: thinprism12 (16 parameters)" in text and "fisheye" in text
     doc = json.loads((out / "calibration.json").read_text())
     choice_doc = doc["camera_model_choice"]
     rows = {row["name"]: row for row in choice_doc["table"]}
     # measured: fisheye's halves differ 1.22 px against 0.73 predicted (inconclusive)
-    # and its residuals' cells p 0.022; pinhole5's 0.75 against 0.73, p 0.28
+    # and its residuals' cells p 0.022; pinhole5's 0.75 against 0.73, p 0.28, but its
+    # residuals (0.209 px RMS) are 4.5 % above thinprism12's (0.200 px) over 7 more
+    # parameters and about 2800 residuals: more than noise leaves
     assert rows["fisheye"]["cross_validation_verdict"] != "pass"
-    assert not rows["fisheye"]["holds"] and rows["pinhole5"]["holds"]
-    assert choice_doc["reason"].endswith("fisheye did not")
-    assert choice_doc["chosen"] == doc["camera_model"] == "pinhole5"
+    assert not rows["fisheye"]["holds"]
+    assert rows["pinhole5"]["structure_p_value"] > 0.1
+    assert rows["pinhole5"]["excess_residual_p_value"] < 0.01 and not rows["pinhole5"]["holds"]
+    assert choice_doc["reason"].endswith("pinhole5, rational8 did not")
+    assert choice_doc["chosen"] == doc["camera_model"] == "thinprism12"
     assert set(choice_doc["table"][0]) >= {
         "name",
         "parameters",
@@ -104,6 +117,7 @@ def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
         "cross_validation_rms_px",
         "predicted_rms_px",
         "structured_residual_px",
+        "excess_residual_p_value",
     }
     # auto chooses the family; a guess fixes one
     guess = out / "calibration.yaml"
@@ -116,17 +130,33 @@ def test_every_family_is_in_the_table_even_where_none_holds(seed):
     # a shared field of 0.5 px no family can follow: none holds; the least structured is taken
     dets = _shared_field(cs.right_model("pinhole5", seed), 0.5)
     choice = choose_photo_model(dets, cs.BOARD.corners_mm, cs.SIZE)
-    assert not any(f.holds for f in choice.table) and len(choice.table) == 6
+    assert not any(f.holds for f in choice.table) and len(choice.table) == 8
     least = min(choice.table, key=lambda f: f.structured_residual_px)
     assert choice.chosen == least.name and choice.reason.startswith("no family held")
 
 
+def test_the_f_test_finds_terms_cross_validation_cannot_tell():
+    # the pinhole5 camera's tangential terms (4e-4, -6e-4) and k3 (-0.02) are below
+    # what the halves' cross-validation can tell from 14 views at 0.2 px, but the
+    # residuals the reduced model leaves (56.07 px² against pinhole5's 53.99 over
+    # 1420 degrees of freedom) are not noise: the true family is chosen
+    choice = choose_photo_model(cs.right_model("pinhole5", 0), cs.BOARD.corners_mm, cs.SIZE)
+    rows = {f.name: f for f in choice.table}
+    k1k2 = rows["pinhole_k1k2"]
+    assert k1k2.cross_validation_verdict == "pass" and k1k2.structure_p_value > 0.5
+    assert k1k2.excess_residual_p_value < 1e-6 and not k1k2.holds
+    assert choice.chosen == "pinhole5" and rows["pinhole5"].excess_residual_p_value > 0.05
+    assert next(f.name for f in choice.table if f.holds) == "pinhole5"
+
+
 def test_a_reduced_model_chosen_is_calibrated_with_its_terms_held(tmp_path, capsys):
-    # the synthetic pinhole5 camera's tangential terms (4e-4, -6e-4) and k3 (-0.02)
-    # are below what 14 views at 0.2 px can tell: pinhole5 with k1 and k2 holds first
+    # the synthetic pinhole5 camera with its tangential terms and k3 at zero: pinhole5
+    # with k1 and k2 holds first (with its tangential terms 4e-4, -6e-4 and k3 -0.02
+    # kept, the F test finds them: pinhole5 is chosen, test_the_f_test_...)
     from camval.detect.corner_files import write_detections
 
-    path = write_detections(tmp_path / "d.json", cs.right_model("pinhole5", 0), cs.BOARD, cs.SIZE)
+    camera = replace(zs.CAMERAS["pinhole5"], dist=np.array([-0.28, 0.11, 0.0, 0.0, 0.0]))
+    path = write_detections(tmp_path / "d.json", zs.views(camera, 200), cs.BOARD, cs.SIZE)
     out = tmp_path / "cal"
     args = [
         "calibrate",

@@ -192,7 +192,7 @@ def test_cli_json_keys(capsys):
     doc = json.loads(capsys.readouterr().out)
     assert {"models", "recommended", "tolerance_px", "non_centrality_px"} <= set(doc)
     names = [m["name"] for m in doc["models"]]
-    assert names == [*NESTED, "fisheye", "omnidir"]
+    assert names == [*NESTED, "fisheye", "omnidir", "ds", "eucm", "splined"]
     for m in doc["models"]:
         assert {
             "name",

@@ -20,6 +20,8 @@ import io
 import itertools
 import json
 import math
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,6 +31,7 @@ from camval.models.camera_fit import fit_camera_models
 from camval.optics import load_lens, paraxial_analysis
 from camval.sensor.spec import SensorModel
 from camval.trace.tracer import lens_geometry, trace_rays
+from tests.conftest import system_mrcal
 
 FULL_FRAME_6UM = SensorModel(width_px=6000, height_px=4000, pixel_pitch_um=6.0)
 WIDE = "canon.rf16mm.f2.8.stm"  # every family leaves 0.028 px or more: all figures count
@@ -41,6 +44,9 @@ FAMILIES = [
     "thinprism12",
     "fisheye",
     "omnidir",
+    "ds",
+    "eucm",
+    "splined",
 ]
 # radial families: image radius = sum of a_j x^(2j+1), x = tan θ (pinhole) or θ (fisheye)
 RADIAL_TERMS = {"pinhole0": 1, "pinhole_k1": 2, "pinhole_k1k2": 3, "pinhole5": 4, "fisheye": 5}
@@ -134,6 +140,18 @@ def _project(family, rays, K, dist, xi):
         rho = np.hypot(x, y)
         scale = np.divide(td, rho, out=np.zeros_like(rho), where=rho > 0)
         xd, yd = x * scale, y * scale
+    elif family == "ds":  # double sphere (Usenko et al. 2018, eq. 40)
+        xi, alpha = dist
+        d1 = np.sqrt(x * x + y * y + z * z)
+        d2 = np.sqrt(x * x + y * y + (xi * d1 + z) ** 2)
+        den = alpha * d2 + (1 - alpha) * (xi * d1 + z)
+        xd, yd = x / den, y / den
+    elif family == "eucm":  # Khomutenko et al. 2016, eq. 1-2
+        alpha, beta = dist
+        den = alpha * np.sqrt(beta * (x * x + y * y) + z * z) + (1 - alpha) * z
+        xd, yd = x / den, y / den
+    elif family.startswith("splined_"):
+        return _mrcal_project(family, rays, K, dist)
     else:  # Mei: the unit sphere seen from ξ behind its centre, then Brown-Conrady
         assert family == "omnidir"
         k1, k2, p1, p2 = dist
@@ -144,6 +162,23 @@ def _project(family, rays, K, dist, xi):
         xd = a * radial + 2 * p1 * a * b + p2 * (r2 + 2 * a * a)
         yd = b * radial + p1 * (r2 + 2 * b * b) + 2 * p2 * a * b
     return np.stack([K[0, 0] * xd + K[0, 2], K[1, 1] * yd + K[1, 2]], axis=-1)
+
+
+def _mrcal_project(family, rays, K, dist):
+    """Pixels of rays by mrcal's own splined model (Debian's python3-mrcal)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "rays.npz"
+        intr = np.concatenate([[K[0, 0], K[1, 1], K[0, 2], K[1, 2]], dist])
+        np.savez(path, rays=rays, intrinsics=intr)
+        lensmodel = "LENSMODEL_SPLINED_STEREOGRAPHIC_" + family[len("splined_") :]
+        out = system_mrcal(
+            "import mrcal, numpy as np, sys\n"
+            f"d = np.load({str(path)!r})\n"
+            f"q = mrcal.project(d['rays'], {lensmodel!r}, d['intrinsics'])\n"
+            f"np.save({str(Path(tmp) / 'q.npy')!r}, q)\n"
+        )
+        assert out == ""
+        return np.load(Path(tmp) / "q.npy")
 
 
 def _figures(err, corner):
@@ -171,6 +206,8 @@ ORDER = {
     "thinprism12": ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4"),
     "fisheye": ("k1", "k2", "k3", "k4"),
     "omnidir": ("k1", "k2", "p1", "p2"),
+    "ds": ("xi", "alpha"),
+    "eucm": ("alpha", "beta"),
 }
 
 
@@ -181,7 +218,10 @@ class _Model:
         q = entry["parameters"]
         self.camera_model = entry["camera_model"]
         self.K = np.array([[q["fx"], 0.0, q["cx"]], [0.0, q["fy"], q["cy"]], [0.0, 0.0, 1.0]])
-        self.dist = np.array([q.get(k, 0.0) for k in ORDER[self.camera_model]])
+        if self.camera_model.startswith("splined_"):
+            self.dist = np.array(entry["dist"])
+        else:
+            self.dist = np.array([q.get(k, 0.0) for k in ORDER[self.camera_model]])
         self.xi = q.get("xi")
 
 
@@ -229,7 +269,8 @@ def test_each_familys_residuals_against_its_model_projected_here(wide):
 
     Measured |table - here|: max and corner up to 0.0104 px (pinhole0; rational8's
     corner 0.0070 px), RMS up to 3.4e-5 of it (pinhole_k1k2 at 4.77 px) and 8.6e-5
-    px on the small ones. A figure taken the wrong way is off by far more (pinhole0:
+    px on the small ones, 2.1e-4 px on EUCM (1.02 px; its error is largest where the
+    interpolated truth is coarsest); the splined model projected by mrcal itself. A figure taken the wrong way is off by far more (pinhole0:
     the mean 99.5 px for the RMS 113.8, the larger pixel component 315 px for the
     distance 378.7, the next sample inward 339 px for the corner).
     """
@@ -241,7 +282,7 @@ def test_each_familys_residuals_against_its_model_projected_here(wide):
         here = _evaluated(_Model(entry), ref)
         for figure, key in (("max", "max_residual_px"), ("corner", "residual_at_corner_px")):
             assert entry[key] == pytest.approx(here[figure], abs=0.012), (name, figure)
-        assert entry["rms_residual_px"] == pytest.approx(here["rms"], rel=6e-5, abs=1e-4), name
+        assert entry["rms_residual_px"] == pytest.approx(here["rms"], rel=6e-5, abs=2.5e-4), name
 
 
 def test_radial_families_reach_their_least_squares_optimum(wide):
@@ -273,7 +314,7 @@ def test_the_printed_table_shows_the_reference_figures(wide):
         # 4 decimals printed: 5e-5 px of rounding on top of the bounds above
         assert row["max"] == pytest.approx(here["max"], abs=0.012), name
         assert row["corner"] == pytest.approx(here["corner"], abs=0.012), name
-        assert row["rms"] == pytest.approx(here["rms"], rel=6e-5, abs=1.5e-4), name
+        assert row["rms"] == pytest.approx(here["rms"], rel=6e-5, abs=3e-4), name
     # the header: the widest field of the samples (measured 59.04° both ways)
     widest = math.degrees(ref["field"].max())
     assert f"field to {widest:.1f}°" in text
