@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CENTRAL_FAMILIES",
+    "axis_focal_px",
     "central_names",
     "is_central_model",
     "n_central_terms",
@@ -296,3 +297,30 @@ def splined_fov_x_deg(
         raise CalibrationError("the views' EUCM fit sees no corner: give --spline-fov-x-deg")
     half = float(np.degrees(np.max(np.arctan2(np.abs(rays[:, 0]), rays[:, 2]))))
     return min(2.0 * half * 1.1, 350.0)
+
+
+def axis_focal_px(
+    camera_model: str, K: np.ndarray, dist: np.ndarray, step_rad: float = 1e-5
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Return the focal lengths on the optical axis and the pixel the axis images at.
+
+    The focal length a prescription's ``f_eq`` is held against is the mapping's
+    slope at the axis, px per unit of ``tan θ``: ``fx / (1 + xi)`` for the double
+    sphere, ``fx`` for EUCM, and ``fx (1 + ∂Δu/∂u)`` there for the splined model
+    (whose spline can hold a scale and a shift). Taken by central differences of
+    the projection over ``±step_rad``.
+
+    Returns
+    -------
+    (fx_axis, fy_axis) : (float, float)
+        px.
+    (u, v) : (float, float)
+        Where the ray (0, 0, 1) images, px (the principal point, or the splined
+        model's ``c + f Δu(0)``).
+    """
+    t = np.tan(step_rad)
+    rays = np.array([[0.0, 0.0, 1.0], [t, 0, 1], [-t, 0, 1], [0, t, 1], [0, -t, 1]])
+    q = project_central(camera_model, rays, K, dist)
+    fx = float((q[1, 0] - q[2, 0]) / (2 * t))
+    fy = float((q[3, 1] - q[4, 1]) / (2 * t))
+    return (fx, fy), (float(q[0, 0]), float(q[0, 1]))

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from camval.calibrate.central_models import axis_focal_px, is_central_model
 from camval.calibrate.opencv import CalibrationResult
 from camval.sensor.spec import SensorModel
 from camval.targets.definitions import Checkerboard
@@ -221,9 +222,17 @@ def _focal_and_centre(
     """Compare the focal lengths with ``f_eq / pitch``, the principal point with the axis."""
     out: list[Comparison] = []
     f_true = truth.f_eq_px
-    # Mei's omnidirectional model images near the axis with fx / (1 + xi)
+    # Mei's omnidirectional model images near the axis with fx / (1 + xi); a central
+    # model of camval.calibrate.central_models with its own slope on the axis
     scale = 1.0 + cam.xi if cam.camera_model == "omnidir" and cam.xi is not None else 1.0
-    for axis, value in (("fx", cam.K[0, 0] / scale), ("fy", cam.K[1, 1] / scale)):
+    scales = {"fx": scale, "fy": scale}
+    axis_px = (cam.K[0, 2], cam.K[1, 2])
+    if is_central_model(cam.camera_model):
+        (fx_axis, fy_axis), axis_px = axis_focal_px(cam.camera_model, cam.K, cam.dist)
+        scales = {"fx": cam.K[0, 0] / fx_axis, "fy": cam.K[1, 1] / fy_axis}
+    for axis, f_model in (("fx", cam.K[0, 0]), ("fy", cam.K[1, 1])):
+        scale = scales[axis]
+        value = f_model / scale
         err = 100 * abs(value / f_true - 1)
         sigma_pct = 100 * std[axis] / scale / f_true if std and axis in std else None
         extra = f" ± {std[axis]:.3g}" if std and axis in std else ""
@@ -236,12 +245,12 @@ def _focal_and_centre(
                 tol["focal_length_pct"],
                 sigma_pct,
                 "%",
-                f"{axis}{' / (1 + xi)' if scale != 1.0 else ''} {value:.3f}{extra} px "
+                f"{axis}{_on_axis(cam.camera_model) if scale != 1.0 else ''} {value:.3f}{extra} px "
                 f"against f_eq / pitch {f_true:.3f} px{note}",
             )
         )
     cu, cv = truth.principal_point_px
-    dpp = math.hypot(cam.K[0, 2] - cu, cam.K[1, 2] - cv)
+    dpp = math.hypot(axis_px[0] - cu, axis_px[1] - cv)
     sigma_pp = math.hypot(std.get("cx", 0.0), std.get("cy", 0.0)) if std else None
     sigma_pp, note = _with_truth_sigma(sigma_pp, truth_sigma.get("principal_point"), "px")
     out.append(
@@ -251,11 +260,15 @@ def _focal_and_centre(
             tol["principal_point_px"],
             sigma_pp,
             "px",
-            f"({cam.K[0, 2]:.2f}, {cam.K[1, 2]:.2f}) against the axis at ({cu:.2f}, {cv:.2f})"
-            + note,
+            f"({axis_px[0]:.2f}, {axis_px[1]:.2f}) against the axis at ({cu:.2f}, {cv:.2f})" + note,
         )
     )
     return out
+
+
+def _on_axis(camera_model: str) -> str:
+    """How the detail names a focal length taken on the axis."""
+    return " / (1 + xi)" if camera_model in ("omnidir", "ds") else " on the axis"
 
 
 def _with_truth_sigma(

@@ -224,3 +224,21 @@ def test_cli_calibrates_ds_from_corners_and_refuses_opencv_for_it(tmp_path, caps
     assert read_camera(out / "camchain.yaml").camera.camera_model == "ds"
     # camval's own YAML reads back as the same model
     assert read_camera(out / "calibration.yaml").camera.camera_model == "ds"
+
+
+@pytest.mark.parametrize(
+    ("model", "fmt", "name"), [("ds", "kalibr", "c.yaml"), ("splined", "mrcal", "c.cameramodel")]
+)
+def test_check_model_holds_a_central_models_axis_focal_length_to_the_lens(
+    tmp_path, capsys, model, fmt, name
+):
+    # the double sphere fitted to the fisheye has fx 447.4 px and xi -0.104: on the
+    # axis fx / (1 + xi) = 499.4 px, the lens's f_eq 499.6 (fx alone was 10.4 % off)
+    path = tmp_path / name
+    args = ["lens", "export-camera", "fisheye.10mm", "--format", fmt, "--model", model]
+    assert main([*args, "-o", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["check-model", "fisheye.10mm", "--claimed", str(path), "--pixel-um", "20"]) == 0
+    text = capsys.readouterr().out
+    line = next(row for row in text.splitlines() if "focal_length_fx" in row)
+    assert line.split()[0] == "ok" and float(line.split()[2]) < 0.05, line
