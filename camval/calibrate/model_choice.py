@@ -40,9 +40,12 @@ __all__ = [
     "HELD_VARIANTS",
     "STRUCTURE_GRIDS",
     "STRUCTURE_PROBABILITY",
+    "BinnedResiduals",
     "FamilyFit",
     "ModelChoice",
+    "binned_residuals",
     "choose_photo_model",
+    "residual_maps",
     "residual_structure",
 ]
 
@@ -218,6 +221,137 @@ def residual_structure(
     ``grids`` with at least :data:`MIN_CELLS` such cells is used; (None, None)
     where none has (too few views overlap to tell).
     """
+    res, pix, view = _used_residuals(result, detections, corners_mm)
+    for grid in grids:
+        found = _cells_test(res, pix, view, result.image_size, grid)
+        if found is not None:
+            return found
+    return None, None
+
+
+@dataclass(frozen=True)
+class BinnedResiduals:
+    """A fit's mean residual vector in each cell of a grid over the image.
+
+    Attributes
+    ----------
+    grid : (columns, rows)
+    centres_px : ndarray of shape (C, 2)
+        Each cell's centre, px.
+    mean_px : ndarray of shape (C, 2)
+        The mean over the views of each view's mean residual (projected less
+        detected) in the cell, px; NaN where fewer than :data:`MIN_CELL_VIEWS` views
+        see it.
+    standard_error_px : ndarray of shape (C, 2)
+        Its standard error per axis from the views' scatter, px (NaN likewise).
+    views : ndarray of shape (C,)
+        Views with corners in each cell.
+    """
+
+    grid: tuple[int, int]
+    centres_px: np.ndarray
+    mean_px: np.ndarray
+    standard_error_px: np.ndarray
+    views: np.ndarray
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (NaN as null)."""
+
+        def rows(a: np.ndarray) -> list[list[float | None]]:
+            return [[None if not np.isfinite(v) else float(v) for v in row] for row in a]
+
+        return {
+            "grid": list(self.grid),
+            "centres_px": rows(self.centres_px),
+            "mean_px": rows(self.mean_px),
+            "standard_error_px": rows(self.standard_error_px),
+            "views": [int(v) for v in self.views],
+        }
+
+
+def binned_residuals(
+    result: CalibrationResult,
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    grid: tuple[int, int] = STRUCTURE_GRIDS[0],
+) -> BinnedResiduals:
+    """Bin a fit's residuals as :func:`residual_structure` does: per view, then over views.
+
+    Parameters
+    ----------
+    result : CalibrationResult
+    detections : list of Detection
+        Those it was fitted to.
+    corners_mm : ndarray of shape (N, 3)
+    grid : (columns, rows)
+
+    Returns
+    -------
+    BinnedResiduals
+    """
+    res, pix, view = _used_residuals(result, detections, corners_mm)
+    w, h = result.image_size
+    cell = _cell_of(pix, result.image_size, grid)
+    n = grid[0] * grid[1]
+    mean, se = np.full((n, 2), np.nan), np.full((n, 2), np.nan)
+    views = np.zeros(n, dtype=int)
+    for c in range(n):
+        inside = cell == c
+        if not inside.any():
+            continue
+        samples = np.array(
+            [res[inside & (view == v)].mean(axis=0) for v in np.unique(view[inside])]
+        )
+        views[c] = len(samples)
+        if len(samples) >= MIN_CELL_VIEWS:
+            mean[c] = samples.mean(axis=0)
+            se[c] = np.sqrt(samples.var(axis=0, ddof=1) / len(samples))
+    col, row = np.arange(n) % grid[0], np.arange(n) // grid[0]
+    centres = np.stack([(col + 0.5) * w / grid[0], (row + 0.5) * h / grid[1]], axis=-1)
+    return BinnedResiduals(tuple(grid), centres, mean, se, views)
+
+
+def residual_maps(
+    result: CalibrationResult,
+    detections: list[Detection],
+    corners_mm: np.ndarray,
+    choice: ModelChoice | None = None,
+) -> list[dict[str, Any]]:
+    """Return the residual maps a calibration's page shows, as JSON (``residual_maps``).
+
+    The calibrated model's :func:`binned_residuals` on the 8 x 6 grid and, after an
+    ``auto`` choice, those of the fitted model before it in the table (the leaner
+    one it passed over): ``model``, ``role`` (``chosen`` / ``before``), ``rms_px``,
+    ``structured_residual_px`` and the binned figures.
+    """
+    fits: list[tuple[str, str, CalibrationResult, float | None]] = []
+    if choice is None:
+        structure, _ = residual_structure(result, detections, corners_mm)
+        fits.append((result.camera_model, "calibrated", result, structure))
+    else:
+        rows = list(choice.table)
+        at = next(i for i, f in enumerate(rows) if f.name == choice.chosen)
+        fits.append((choice.chosen, "chosen", result, rows[at].structured_residual_px))
+        before = [f for f in rows[:at] if f.result is not None]
+        if before:
+            f = before[-1]
+            fits.append((f.name, "before", f.result, f.structured_residual_px))
+    return [
+        {
+            "model": name,
+            "role": role,
+            "rms_px": fit.rms_px,
+            "structured_residual_px": structure,
+            **binned_residuals(fit, detections, corners_mm).as_dict(),
+        }
+        for name, role, fit, structure in fits
+    ]
+
+
+def _used_residuals(
+    result: CalibrationResult, detections: list[Detection], corners_mm: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residuals (M, 2), pixels (M, 2) and view index (M,) of every corner a fit used."""
     from camval.calibrate.opencv import corners_used
     from camval.calibrate.robust import corner_residuals_px
 
@@ -226,11 +360,15 @@ def residual_structure(
     res = np.concatenate(per_view)
     pix = np.concatenate([d.corners_px for d in used])
     view = np.repeat(np.arange(len(per_view)), [len(r) for r in per_view])
-    for grid in grids:
-        found = _cells_test(res, pix, view, result.image_size, grid)
-        if found is not None:
-            return found
-    return None, None
+    return res, pix, view
+
+
+def _cell_of(pix: np.ndarray, size: tuple[int, int], grid: tuple[int, int]) -> np.ndarray:
+    """Index (row-major) of the grid cell each pixel lies in."""
+    w, h = size
+    col = np.clip((pix[:, 0] / w * grid[0]).astype(int), 0, grid[0] - 1)
+    row = np.clip((pix[:, 1] / h * grid[1]).astype(int), 0, grid[1] - 1)
+    return row * grid[0] + col
 
 
 def _cells_test(
@@ -239,10 +377,7 @@ def _cells_test(
     """:func:`residual_structure` on one grid; None with fewer than MIN_CELLS cells."""
     from scipy.stats import chi2, t
 
-    w, h = size
-    col = np.clip((pix[:, 0] / w * grid[0]).astype(int), 0, grid[0] - 1)
-    row = np.clip((pix[:, 1] / h * grid[1]).astype(int), 0, grid[1] - 1)
-    cell = row * grid[0] + col
+    cell = _cell_of(pix, size, grid)
     stat, excess, weight, cells = 0.0, 0.0, 0, 0
     for c in np.unique(cell):
         inside = cell == c

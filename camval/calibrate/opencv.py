@@ -405,7 +405,8 @@ def _solve_dropping_failures(
         except _SolverFailure as exc:
             culprit = _culprit(exc, camera_model, obj, img, image_size, held, guess)
             if culprit is None or len(used) - 1 < 3:
-                names = ", ".join(d.image or "?" for d in used)
+                names = ", ".join(d.image or "?" for d in used[:6])
+                names += f" and {len(used) - 6} more" if len(used) > 6 else ""
                 raise CalibrationError(
                     f"OpenCV could not calibrate the {camera_model} model from {len(used)} views "
                     f"({names}), and no single view is to blame: use views where the board "

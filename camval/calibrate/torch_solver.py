@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -168,15 +168,14 @@ def calibrate_torch(
         warp_basis = np.concatenate([basis[d.ids] for d in used])
         packed = np.concatenate([packed, np.zeros(2)])
     theta = torch.as_tensor(packed, dtype=torch.float64, device=device)
-    residual = _reprojection_residual(
-        obj, img, camera_model, nd, device=device, warp_basis=warp_basis
+    ridge = SPLINE_REGULARISATION * float(K0[0, 0]) if camera_model.startswith("splined_") else 0.0
+    problem = _reprojection_problem(
+        obj, img, camera_model, nd, device=device, warp_basis=warp_basis, ridge_px=ridge
     )
-    m_data = 2 * sum(len(o) for o in obj)
-    if camera_model.startswith("splined_"):
-        residual = _spline_regularised(residual, nd, float(K0[0, 0]))
-    theta, r, _ = _levenberg_marquardt(residual, theta, iterations)
+    m_data = problem.m_data
+    theta, r, _ = _levenberg_marquardt(problem, theta, iterations)
     data_cost = float(r[:m_data] @ r[:m_data])
-    cov = _parameter_covariance(residual, theta, r, data_cost, m_data)
+    cov = _parameter_covariance(problem, theta, data_cost)
     p = theta.detach().cpu().numpy()
     std_all = np.sqrt(np.clip(np.diag(cov.detach().cpu().numpy()), 0, None))
     res = r[:m_data].detach().cpu().numpy().reshape(-1, 2)
@@ -282,26 +281,11 @@ def _pack_parameters(
 
 SPLINE_REGULARISATION = 0.01
 """Weight of a splined model's values in its solve: each value ``v`` adds the residual
-``0.01 f v`` (px; ``f v`` is the pixel shift it makes at its knot)."""
-
-
-def _spline_regularised(residual: Residual, nd: int, f_px: float) -> Residual:
-    """``residual`` with the spline values appended as light residuals (:data:`SPLINE_REGULARISATION`).
-
-    Knots no corner reaches have no data: without this their columns of the
-    Jacobian are zero and the solve is singular. mrcal regularises its splined
-    models the same way; a value the corners determine moves by about
-    ``(0.01 f / (f √N))²`` of its own size for N corners in its patch, far below
-    their noise.
-    """
-    import torch
-
-    weight = SPLINE_REGULARISATION * f_px
-
-    def regularised(p: torch.Tensor) -> torch.Tensor:
-        return torch.cat([residual(p), weight * p[4 : 4 + nd]])
-
-    return regularised
+``0.01 f v`` (px; ``f v`` is the pixel shift it makes at its knot). Knots no corner
+reaches have no data: without it their columns of the Jacobian are zero and the
+solve is singular. mrcal regularises its splined models the same way; a value the
+corners determine moves by about ``(0.01 f / (f √N))²`` of its own size for N
+corners in its patch, far below their noise."""
 
 
 def _check_torch_model(camera_model: str) -> None:
@@ -373,7 +357,30 @@ def central_start(
     return best[1], best[2], best[3]
 
 
-def _reprojection_residual(
+class _Problem(NamedTuple):
+    """The joint solve: its residuals and, from the problem's structure, their derivatives.
+
+    Attributes
+    ----------
+    residual : callable
+        Parameters (:func:`_pack_parameters`' order) to residuals: x and y of each
+        corner of every view, px, then a splined model's regularisation.
+    jacobian : callable
+        Parameters to the dense Jacobian of ``residual``, shape (m, n).
+    normal : callable
+        Parameters and their residuals to ``(JᵀJ, Jᵀr)``, built without the dense
+        Jacobian.
+    m_data : int
+        The corners' residual count (the first ``m_data`` of ``residual``).
+    """
+
+    residual: Residual
+    jacobian: Callable[[torch.Tensor], torch.Tensor]
+    normal: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+    m_data: int
+
+
+def _reprojection_problem(
     obj: list[np.ndarray],
     img: list[np.ndarray],
     camera_model: str,
@@ -381,8 +388,16 @@ def _reprojection_residual(
     *,
     device: str,
     warp_basis: np.ndarray | None = None,
-) -> Residual:
-    """Build the joint solve's residual function: parameters to (projected - detected).
+    ridge_px: float = 0.0,
+) -> _Problem:
+    """Build the joint solve (:class:`_Problem`): parameters to (projected - detected).
+
+    A corner's residual depends on the shared parameters (intrinsics, the board's
+    warp) and on its own view's pose only. So the Jacobian is taken in ``G + 6``
+    forward passes (``G`` shared parameters; the six pose directions applied to
+    every view at once) instead of one per parameter, and the normal equations are
+    summed view by view: on 186 views of 100 corners the joint Jacobian has 1,122
+    columns, and forward mode over all of them took minutes an iteration.
 
     Parameters
     ----------
@@ -398,17 +413,11 @@ def _reprojection_residual(
     warp_basis : ndarray of shape (N_all, 2), optional
         :func:`board_warp_basis` of every corner of every view, in order: the
         parameters then end with the board's two warp terms (mm).
-
-    Returns
-    -------
-    callable
-        Tensor of shape (4 + nd + 6 V [+ 2],) (:func:`_pack_parameters`' order) to
-        the residual tensor of shape (2 N,), x and y of each corner of every view.
+    ridge_px : float
+        Weight of the distortion terms as residuals of their own (``ridge_px v``,
+        px): a splined model's regularisation (:data:`SPLINE_REGULARISATION`).
     """
     import torch
-    from kornia.geometry.calibration import distort_points
-    from kornia.geometry.camera import distort_points_kannala_brandt
-    from kornia.geometry.conversions import axis_angle_to_rotation_matrix
 
     nv = len(obj)
     dt = torch.float64
@@ -417,41 +426,109 @@ def _reprojection_residual(
     U = torch.as_tensor(np.concatenate(img), dtype=dt, device=device)
     view_of = torch.as_tensor(np.repeat(np.arange(nv), counts), device=device)
     B = None if warp_basis is None else torch.as_tensor(warp_basis, dtype=dt, device=device)
-    central = is_central_model(camera_model)
+    ni = 4 + nd
+    project = _projector(camera_model, nd)
+    shared = list(range(ni)) + ([] if B is None else [ni + 6 * nv, ni + 6 * nv + 1])
+    shared_idx = torch.as_tensor(shared, device=device)
+    starts = np.concatenate([[0], np.cumsum(counts)])
+
+    def points(g: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
+        """Residuals (N, 2) from the shared parameters and each corner's pose (N, 6)."""
+        from kornia.geometry.conversions import axis_angle_to_rotation_matrix
+
+        R = axis_angle_to_rotation_matrix(pose[:, :3])
+        Xb = X if B is None else torch.cat([X[:, :2], X[:, 2:] + B @ g[ni:, None]], dim=1)
+        Xc = torch.einsum("nij,nj->ni", R, Xb) + pose[:, 3:]
+        return project(Xc, g[:ni]) - U
+
+    def split(p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        rvec = p[ni : ni + 3 * nv].reshape(nv, 3)
+        tvec = p[ni + 3 * nv : ni + 6 * nv].reshape(nv, 3)
+        return p[shared_idx], torch.cat([rvec, tvec], dim=1)[view_of]
 
     def residual(p: torch.Tensor) -> torch.Tensor:
-        fx, fy, cx, cy = p[0], p[1], p[2], p[3]
-        dist = p[4 : 4 + nd]
-        rvec = p[4 + nd : 4 + nd + 3 * nv].reshape(nv, 3)
-        tvec = p[4 + nd + 3 * nv : 4 + nd + 6 * nv].reshape(nv, 3)
-        R = axis_angle_to_rotation_matrix(rvec)[view_of]
-        # Bow the board along its z by the warp terms, the last two parameters
-        Xb = X if B is None else torch.cat([X[:, :2], X[:, 2:] + B @ p[-2:, None]], dim=1)
-        Xc = torch.einsum("nij,nj->ni", R, Xb) + tvec[view_of]
-        if central:
-            return (project_central_torch(camera_model, Xc, p[: 4 + nd]) - U).reshape(-1)
+        g, pose = split(p)
+        r = points(g, pose).reshape(-1)
+        return torch.cat([r, ridge_px * p[4:ni]]) if ridge_px else r
+
+    def blocks(p: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Return the Jacobian in the shared parameters (2N, G) and in each own pose (2N, 6)."""
+        g, pose = split(p)
+        j_shared = torch.func.jacfwd(lambda q: points(q, pose).reshape(-1))(g)
+        j_pose = torch.func.jacfwd(lambda d: points(g, pose + d).reshape(-1))(
+            torch.zeros(6, dtype=dt, device=device)
+        )
+        return j_shared, j_pose
+
+    def pose_columns(v: int) -> list[int]:
+        return [ni + 3 * v + k for k in range(3)] + [ni + 3 * nv + 3 * v + k for k in range(3)]
+
+    def jacobian(p: torch.Tensor) -> torch.Tensor:
+        j_shared, j_pose = blocks(p)
+        m = 2 * len(X) + (nd if ridge_px else 0)
+        J = torch.zeros((m, p.numel()), dtype=dt, device=device)
+        J[: 2 * len(X), shared_idx] = j_shared
+        for v in range(nv):
+            rows = slice(2 * int(starts[v]), 2 * int(starts[v + 1]))
+            J[rows, pose_columns(v)] = j_pose[rows]
+        if ridge_px:
+            J[2 * len(X) :, 4:ni] = ridge_px * torch.eye(nd, dtype=dt, device=device)
+        return J
+
+    def normal(p: torch.Tensor, r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        j_shared, j_pose = blocks(p)
+        rd = r[: 2 * len(X)]
+        A = torch.zeros((p.numel(), p.numel()), dtype=dt, device=device)
+        g = torch.zeros(p.numel(), dtype=dt, device=device)
+        A[shared_idx[:, None], shared_idx[None, :]] = j_shared.T @ j_shared
+        g[shared_idx] = j_shared.T @ rd
+        for v in range(nv):
+            rows = slice(2 * int(starts[v]), 2 * int(starts[v + 1]))
+            cols = torch.as_tensor(pose_columns(v), device=device)
+            jp = j_pose[rows]
+            cross = j_shared[rows].T @ jp
+            A[shared_idx[:, None], cols[None, :]] = cross
+            A[cols[:, None], shared_idx[None, :]] = cross.T
+            A[cols[:, None], cols[None, :]] = jp.T @ jp
+            g[cols] = jp.T @ rd[rows]
+        if ridge_px:
+            A[4:ni, 4:ni] += ridge_px**2 * torch.eye(nd, dtype=dt, device=device)
+            g[4:ni] += ridge_px * r[2 * len(X) :]
+        return A, g
+
+    return _Problem(residual, jacobian, normal, 2 * len(X))
+
+
+def _projector(camera_model: str, nd: int) -> Callable[[torch.Tensor, torch.Tensor], torch.Tensor]:
+    """Camera-frame points (N, 3) and intrinsics ``(fx, fy, cx, cy, dist...)`` to pixels (N, 2)."""
+    import torch
+    from kornia.geometry.calibration import distort_points
+    from kornia.geometry.camera import distort_points_kannala_brandt
+
+    if is_central_model(camera_model):
+        return lambda Xc, k: project_central_torch(camera_model, Xc, k)
+
+    def project(Xc: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         xy = Xc[:, :2] / Xc[:, 2:3]
         if camera_model == "fisheye":
-            params = torch.cat([torch.stack([fx, fy, cx, cy]), dist])
-            uv = distort_points_kannala_brandt(xy, params)
-        else:
-            zero, one = torch.zeros_like(fx), torch.ones_like(fx)
-            K = torch.stack(
-                [
-                    torch.stack([fx, zero, cx]),
-                    torch.stack([zero, fy, cy]),
-                    torch.stack([zero, zero, one]),
-                ]
-            )
-            ideal = torch.stack([fx * xy[:, 0] + cx, fy * xy[:, 1] + cy], dim=-1)
-            uv = distort_points(ideal, K, dist)
-        return (uv - U).reshape(-1)
+            return distort_points_kannala_brandt(xy, k)
+        fx, fy, cx, cy = k[0], k[1], k[2], k[3]
+        zero, one = torch.zeros_like(fx), torch.ones_like(fx)
+        K = torch.stack(
+            [
+                torch.stack([fx, zero, cx]),
+                torch.stack([zero, fy, cy]),
+                torch.stack([zero, zero, one]),
+            ]
+        )
+        ideal = torch.stack([fx * xy[:, 0] + cx, fy * xy[:, 1] + cy], dim=-1)
+        return distort_points(ideal, K, k[4 : 4 + nd])
 
-    return residual
+    return project
 
 
 def _levenberg_marquardt(
-    residual: Residual, theta: torch.Tensor, iterations: int
+    problem: _Problem, theta: torch.Tensor, iterations: int
 ) -> tuple[torch.Tensor, torch.Tensor, float]:
     """Damped Gauss-Newton from ``theta``, the Jacobian by forward-mode autograd.
 
@@ -471,13 +548,12 @@ def _levenberg_marquardt(
     """
     import torch
 
+    residual = problem.residual
     lam = 1e-3
     r = residual(theta)
     cost = float(r @ r)
     for _ in range(iterations):
-        J = torch.func.jacfwd(residual)(theta)
-        JtJ = J.T @ J
-        g = J.T @ r
+        JtJ, g = problem.normal(theta, r)
         improved = False
         for _ in range(20):
             A = JtJ + lam * torch.diag(torch.diagonal(JtJ))
@@ -495,9 +571,7 @@ def _levenberg_marquardt(
     return theta, r, cost
 
 
-def _parameter_covariance(
-    residual: Residual, theta: torch.Tensor, r: torch.Tensor, cost: float, m_data: int
-) -> torch.Tensor:
+def _parameter_covariance(problem: _Problem, theta: torch.Tensor, cost: float) -> torch.Tensor:
     """``σ² (JᵀJ)⁻¹`` of every parameter at the solution, ``σ² = cost / (m - n)``.
 
     Every parameter of the solve: intrinsics, poses and, when solved, the board's
@@ -505,15 +579,13 @@ def _parameter_covariance(
 
     Parameters
     ----------
-    residual : callable
-        The residual function (:func:`_reprojection_residual`, with a splined
-        model's regularisation appended).
-    theta, r : tensor
-        The solution and its residuals.
+    problem : _Problem
+        The solve (:func:`_reprojection_problem`).
+    theta : tensor
+        The solution.
     cost : float
-        The corners' sum of squares (the regularisation's left out).
-    m_data : int
-        The corners' residual count ``m``.
+        The corners' sum of squares there (a regularisation's left out); ``m`` is
+        ``problem.m_data``.
 
     Returns
     -------
@@ -522,8 +594,8 @@ def _parameter_covariance(
     import torch
 
     n = theta.numel()
-    J = torch.func.jacfwd(residual)(theta)
-    sigma2 = cost / max(m_data - n, 1)
+    J = problem.jacobian(theta)
+    sigma2 = cost / max(problem.m_data - n, 1)
     # columns scaled to unit norm, then the SVD of J itself: an unscaled JᵀJ of a
     # rational model reaches condition numbers of 1e20, and a pseudo-inverse of even
     # the scaled JᵀJ (its condition squared) drops the weak directions of a rational

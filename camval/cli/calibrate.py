@@ -132,25 +132,21 @@ def _calibrate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from camval.calibrate.io import write_calibration
+    from camval.calibrate.model_choice import residual_maps
     from camval.calibrate.opencv import CameraIntrinsics
     from camval.calibrate.projection_uncertainty import uncertainty_or_none
     from camval.calibrate.robust import calibrate_robust
     from camval.detect.corner_files import DETECTIONS_NAME, write_detections
-    from camval.errors import CamvalError
+    from camval.fileio import atomic_write_bytes
     from camval.models.camera_export import export_camera, read_camera
+    from camval.report.calibration_page import render_calibration_html
     from camval.targets.definitions import load_target
 
     formats = _export_formats(args.export)
     guess_file = None if args.guess is None else read_camera(args.guess)
     model = _camera_model(args, guess_file)
     options = _solve_options(args)
-    if model == "auto" and guess_file is not None:
-        raise CamvalError(
-            "--camera-model auto chooses the family, a --guess starts one: give one of them"
-        )
-    for fmt in formats:
-        if model != "auto":
-            _check_exportable(fmt, model)
+    _check_request(model, guess_file, formats)
     target = load_target(args.target)
     detections, size = _detections(args, target)
     if model == "splined":
@@ -158,7 +154,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     guess = _guess(args.guess, guess_file, size)
     extra: dict[str, Any] = {}
     how: dict[str, Any] = {"camera_model": model, "solver": args.solver, "device": args.device}
-    chosen = None
+    chosen = choice = None
     if model == "auto":
         # the chosen model's fit and cross-validation (same options, same seed) are the choice's
         choice = _choose_family(args, detections, target, size, options)
@@ -184,14 +180,14 @@ def _calibrate(args: argparse.Namespace) -> int:
     uncertainty = uncertainty_or_none(result, detections, target.corners_mm)
     if uncertainty is not None:
         extra["uncertainty"] = uncertainty.as_dict()
+    extra["residual_maps"] = residual_maps(result, detections, target.corners_mm, choice)
     pitch = None if args.pixel_um is None else args.pixel_um / 1000.0
-    if guess_file is not None:
-        extra["guess"] = guess_file.as_dict()
-    if args.corners is not None:
-        extra["corners_file"] = str(args.corners)
+    extra.update(_provenance(args, guess_file))
     yaml_path, json_path = write_calibration(
         result, Path(args.output), pixel_pitch_mm=pitch, extra=extra
     )
+    page = Path(args.output) / "report.html"  # from the JSON document alone
+    atomic_write_bytes(page, render_calibration_html({**result.as_dict(), **extra}).encode())
     detections_path = write_detections(
         Path(args.output) / DETECTIONS_NAME, detections, target, size
     )
@@ -200,7 +196,7 @@ def _calibrate(args: argparse.Namespace) -> int:
         export_camera(cam, size, fmt, Path(args.output) / _EXPORT_NAMES[fmt], pitch).path
         for fmt in formats
     ]
-    written = [yaml_path, json_path, detections_path, *exported]
+    written = [yaml_path, json_path, detections_path, page, *exported]
     if args.json:
         print(dumps_json({**result.as_dict(), **extra}))
     else:
@@ -319,6 +315,29 @@ def _cross_validation_line(cvd: dict[str, Any]) -> str:
     )
 
 
+def _check_request(model: str, guess_file: Any, formats: list[str]) -> None:
+    """Refuse, before any work, auto with a guess and an export the family cannot be."""
+    from camval.errors import CamvalError
+
+    if model == "auto" and guess_file is not None:
+        raise CamvalError(
+            "--camera-model auto chooses the family, a --guess starts one: give one of them"
+        )
+    for fmt in formats:
+        if model != "auto":
+            _check_exportable(fmt, model)
+
+
+def _provenance(args: argparse.Namespace, guess_file: Any) -> dict[str, Any]:
+    """Return the JSON keys saying where the start and the corners came from."""
+    out: dict[str, Any] = {}
+    if guess_file is not None:
+        out["guess"] = guess_file.as_dict()
+    if args.corners is not None:
+        out["corners_file"] = str(args.corners)
+    return out
+
+
 def _guess(path: str | None, guess_file: Any, size: tuple[int, int]) -> Any:
     """Return the ``--guess`` file's intrinsics as a start (``InitialIntrinsics``), or None."""
     from camval.calibrate.opencv import InitialIntrinsics
@@ -412,7 +431,7 @@ _EXPORT_NAMES = {
 # pinhole-radtan lacks; mrcal's LENSMODEL_OPENCV* are Brown-Conrady only)
 _EXPORTABLE = {
     "colmap": ("pinhole5", "rational8", "fisheye"),
-    "mrcal": ("pinhole5", "rational8", "thinprism12"),
+    "mrcal": ("pinhole5", "rational8", "thinprism12", "splined"),
     "kalibr": ("fisheye", "omnidir", "ds", "eucm"),
 }
 
@@ -436,7 +455,8 @@ def _check_exportable(fmt: str, camera_model: str) -> None:
     """Refuse, before any work, an export the calibrated family cannot be written as."""
     from camval.errors import CamvalError
 
-    if camera_model not in _EXPORTABLE[fmt]:
+    family = "splined" if camera_model.startswith("splined") else camera_model
+    if family not in _EXPORTABLE[fmt]:
         raise CamvalError(
             f"--export {fmt}: {fmt} cannot hold a calibrated {camera_model} model; it holds "
             f"{', '.join(_EXPORTABLE[fmt])} (choose one with --camera-model)"

@@ -173,3 +173,51 @@ def test_a_reduced_model_chosen_is_calibrated_with_its_terms_held(tmp_path, caps
     assert doc["camera_model_choice"]["chosen"] == "pinhole_k1k2"
     assert doc["camera_model"] == "pinhole5" and doc["held_zero"] == ["p1", "p2", "k3"]
     assert doc["dist"][2:] == [0.0, 0.0, 0.0]
+    # the page shows the chosen model's residual map and the leaner one's before it
+    maps = doc["residual_maps"]
+    assert [(m["model"], m["role"]) for m in maps] == [
+        ("pinhole_k1k2", "chosen"),
+        ("pinhole_k1", "before"),
+    ]
+    page = (out / "report.html").read_text()
+    assert page.count("<figure><img class='plot' alt='residual map of ") == 2
+    assert "pinhole_k1 (before)" in page and "noise p" in page
+    # k1 alone leaves what the map shows: its cells' RMS mean beyond k1 k2's
+    rms = [np.sqrt(np.nanmean(np.array(m["mean_px"], dtype=float) ** 2)) for m in maps]
+    # measured: 0.035 and 0.107 px; structure beyond the views' scatter 0 and 0.12 px
+    assert rms[1] > 2 * rms[0], rms
+    assert maps[0]["structured_residual_px"] < 0.02 < 0.08 < maps[1]["structured_residual_px"]
+
+
+def test_binned_residuals_are_each_cells_mean_of_its_views_means():
+    from camval.calibrate.model_choice import binned_residuals
+    from camval.calibrate.robust import corner_residuals_px
+
+    dets = cs.right_model("pinhole5", 0)
+    fit = calibrate_robust(dets, cs.BOARD.corners_mm, cs.SIZE, camera_model="pinhole5")
+    binned = binned_residuals(fit, dets, cs.BOARD.corners_mm, grid=(4, 3))
+    res = corner_residuals_px(fit, dets, cs.BOARD.corners_mm)
+    w, h = cs.SIZE
+    # the cell of column 1, row 2 (u in [w/4, w/2), v in [2h/3, h)), by hand
+    means = []
+    for d, r in zip(dets, res, strict=True):
+        u, v = d.corners_px[:, 0], d.corners_px[:, 1]
+        inside = (u >= w / 4) & (u < w / 2) & (v >= 2 * h / 3)
+        if inside.any():
+            means.append(r[inside].mean(axis=0))
+    c = 2 * 4 + 1
+    assert binned.views[c] == len(means) >= 4
+    assert np.allclose(binned.mean_px[c], np.mean(means, axis=0), atol=1e-12)
+    se = np.std(means, axis=0, ddof=1) / np.sqrt(len(means))
+    assert np.allclose(binned.standard_error_px[c], se, atol=1e-12)
+    assert np.allclose(binned.centres_px[c], [1.5 * w / 4, 2.5 * h / 3])
+
+
+def test_residual_maps_share_one_plain_exaggeration():
+    from camval.report.calibration_page import residual_map_scale
+
+    maps = [{"mean_px": [[0.03, 0.04], [None, None]]}, {"mean_px": [[0.0, 0.01]]}]
+    # longest 0.05 px; 0.45 of a 160 px cell is 72 px, x1440: the plain step below is x1000
+    assert residual_map_scale(maps, 1280, 8) == 1000.0
+    assert residual_map_scale([{"mean_px": [[None, None]]}], 1280, 8) == 1.0
+    assert residual_map_scale([{"mean_px": [[100.0, 0.0]]}], 1280, 8) == 1.0
