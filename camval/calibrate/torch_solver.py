@@ -47,7 +47,15 @@ if TYPE_CHECKING:
 
     Residual = Callable[[torch.Tensor], torch.Tensor]
 
-__all__ = ["board_warp_basis", "calibrate_torch", "warped_board_mm", "zhang_initialisation"]
+__all__ = [
+    "SPLINE_REGULARISATION",
+    "board_warp_basis",
+    "calibrate_torch",
+    "central_start",
+    "spline_ridge_px",
+    "warped_board_mm",
+    "zhang_initialisation",
+]
 
 
 def zhang_initialisation(
@@ -168,7 +176,7 @@ def calibrate_torch(
         warp_basis = np.concatenate([basis[d.ids] for d in used])
         packed = np.concatenate([packed, np.zeros(2)])
     theta = torch.as_tensor(packed, dtype=torch.float64, device=device)
-    ridge = SPLINE_REGULARISATION * float(K0[0, 0]) if camera_model.startswith("splined_") else 0.0
+    ridge = spline_ridge_px(camera_model, image_size)
     problem = _reprojection_problem(
         obj, img, camera_model, nd, device=device, warp_basis=warp_basis, ridge_px=ridge
     )
@@ -279,13 +287,22 @@ def _pack_parameters(
     )
 
 
-SPLINE_REGULARISATION = 0.01
+SPLINE_REGULARISATION = 1e-3
 """Weight of a splined model's values in its solve: each value ``v`` adds the residual
-``0.01 f v`` (px; ``f v`` is the pixel shift it makes at its knot). Knots no corner
+``0.001 (D / 2) v`` px, ``D`` the image diagonal (``f v`` is the pixel shift a value
+makes at its knot, and ``D / 2`` about the focal length of the wide lenses these
+models are for; the weight is the image's, not the solve's). Knots no corner
 reaches have no data: without it their columns of the Jacobian are zero and the
 solve is singular. mrcal regularises its splined models the same way; a value the
 corners determine moves by about ``(0.01 f / (f √N))²`` of its own size for N
 corners in its patch, far below their noise."""
+
+
+def spline_ridge_px(camera_model: str, image_size: tuple[int, int]) -> float:
+    """Return the regularisation weight of a model's terms, px (0 but for a splined model)."""
+    if not camera_model.startswith("splined_"):
+        return 0.0
+    return SPLINE_REGULARISATION * math.hypot(*image_size) / 2
 
 
 def _check_torch_model(camera_model: str) -> None:

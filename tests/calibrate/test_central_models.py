@@ -7,6 +7,7 @@ differences, and mrcal projecting the splined model camval exports.
 
 from __future__ import annotations
 
+import functools
 import json
 
 import cv2
@@ -187,10 +188,16 @@ def test_a_splined_model_exported_projects_in_mrcal_as_in_camval(tmp_path):
     assert back.camera_model == name and np.array_equal(back.dist, values)
 
 
-def test_a_splined_calibration_follows_a_fisheye_to_its_noise():
+@functools.cache
+def _splined_fit():
+    """The EUCM camera's views calibrated with an 8 x 6 splined model (shared)."""
     dets = _views("eucm", TRUTH["eucm"])
     name = splined_model_name(3, 8, 6, 118.0)
-    result = calibrate_torch(dets, BOARD.corners_mm, SIZE, camera_model=name)
+    return dets, name, calibrate_torch(dets, BOARD.corners_mm, SIZE, camera_model=name)
+
+
+def test_a_splined_calibration_follows_a_fisheye_to_its_noise():
+    _, name, result = _splined_fit()
     # 0.1 px per axis; 96 spline values and 4 intrinsics over 810 corners
     assert 0.12 < result.rms_px < 0.14
     # the fit images every board, at its solved pose, where the noise-free truth does
@@ -242,3 +249,34 @@ def test_check_model_holds_a_central_models_axis_focal_length_to_the_lens(
     text = capsys.readouterr().out
     line = next(row for row in text.splitlines() if "focal_length_fx" in row)
     assert line.split()[0] == "ok" and float(line.split()[2]) < 0.05, line
+
+
+def test_the_splined_solve_ends_at_the_minimum_of_its_regularised_cost():
+    # the stated cost: the corners' squared residuals plus (0.001 (D / 2) v)² per
+    # spline value; at the solution its gradient Jᵀr vanishes against its parts' sizes
+    import torch
+
+    from camval.calibrate.torch_solver import (
+        _pack_parameters,
+        _reprojection_problem,
+        spline_ridge_px,
+    )
+
+    dets, name, result = _splined_fit()
+    obj = [BOARD.corners_mm for _ in dets]
+    img = [d.corners_px for d in dets]
+    ridge = spline_ridge_px(name, SIZE)
+    problem = _reprojection_problem(obj, img, name, len(result.dist), device="cpu", ridge_px=ridge)
+    theta = torch.as_tensor(_pack_parameters(result.K, result.dist, result.rvecs, result.tvecs))
+    r = problem.residual(theta)
+    J = problem.jacobian(theta)
+    grad = (J.T @ r).numpy()
+    data_part = (J[: problem.m_data].T @ r[: problem.m_data]).numpy()
+    values = slice(4, 4 + len(result.dist))
+    # the regularisation's share of the gradient is balanced by the data's (measured:
+    # the sum within 0.2 % of either part; a solve ignoring the regularisation would
+    # leave all of it)
+    ridge_part = ridge**2 * result.dist
+    assert np.abs(ridge_part).max() > 0.01
+    assert np.abs(data_part[values] + ridge_part).max() < 0.01 * np.abs(ridge_part).max()
+    assert np.abs(grad[values]).max() < 0.01 * np.abs(ridge_part).max()

@@ -85,6 +85,7 @@ def test_auto_takes_the_first_family_that_holds():
     assert choice.result.camera_model == "eucm"
 
 
+@pytest.mark.slow  # 75 s: every family, its halves and the page, on 14 real photographs
 def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
     images = sorted((REAL_CAPTURES / "lifecam-checkerboard-640x480").glob("*.png"))
     board = tmp_path / "board.toml"
