@@ -280,3 +280,20 @@ def test_the_splined_solve_ends_at_the_minimum_of_its_regularised_cost():
     assert np.abs(ridge_part).max() > 0.01
     assert np.abs(data_part[values] + ridge_part).max() < 0.01 * np.abs(ridge_part).max()
     assert np.abs(grad[values]).max() < 0.01 * np.abs(ridge_part).max()
+
+
+@pytest.mark.parametrize("model", ["ds", "eucm"])
+def test_the_focal_scan_starts_near_the_cameras_focal_length(model):
+    # Zhang's homographies start a fisheye's focal length 3x short (96 px for 330);
+    # the scan (steps of 12 %) takes the stereographic mapping that best fits the
+    # whole field, which sits below the axis focal on a wider mapping (measured:
+    # EUCM 283 px, 14 % below 330)
+    from camval.calibrate.central_models import axis_focal_px
+    from camval.calibrate.torch_solver import central_start
+
+    dets = _views(model, TRUTH[model])
+    obj = [BOARD.corners_mm for _ in dets]
+    K0, rvecs, tvecs = central_start(model, obj, [d.corners_px for d in dets], SIZE)
+    (f_axis, _), _ = axis_focal_px(model, K, TRUTH[model])
+    assert abs(K0[0, 0] / f_axis - 1) < 0.2, (K0[0, 0], f_axis)
+    assert len(rvecs) == len(tvecs) == len(dets)
