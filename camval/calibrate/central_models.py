@@ -28,6 +28,7 @@ Points a model cannot image (outside its valid region) project to NaN.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -46,7 +47,7 @@ __all__ = [
     "paraxial_focal_scale",
     "project_central",
     "project_central_torch",
-    "splined_fov_x_deg",
+    "splined_grid_for",
     "splined_model_name",
     "start_terms",
     "unproject_central",
@@ -271,22 +272,32 @@ def splined_model_name(order: int, nx: int, ny: int, fov_x_deg: float) -> str:
     return "splined_" + config.lensmodel()[len("LENSMODEL_SPLINED_STEREOGRAPHIC_") :]
 
 
-def splined_fov_x_deg(
-    detections: list, corners_mm: np.ndarray, image_size: tuple[int, int]
-) -> float:
-    """Choose a splined model's horizontal field for these views: the corners', with a margin.
+def splined_grid_for(
+    detections: list,
+    corners_mm: np.ndarray,
+    image_size: tuple[int, int],
+    order: int = 3,
+    nx: int = 16,
+) -> tuple[float, int]:
+    """Choose a splined model's field across and its rows of knots for these views.
 
-    The views are first fitted with EUCM (camval's torch solver); the field is
-    twice the widest horizontal angle (``atan2(|x|, z)``) at which that fit sees
-    a corner, times 1.1, at most 350°. The knots span where the corners are;
-    beyond, the model extrapolates its edge patches (as mrcal's does).
+    The views are first fitted with EUCM (camval's torch solver) and their corners
+    taken to the stereographic plane. ``fov_x_deg`` is twice the widest horizontal
+    angle (``atan2(|x|, z)``) at which a corner is seen, times 1.1 (at most 350°);
+    the rows are as many as the knots' spacing needs to reach the farthest corner
+    vertically, again with 10 % to spare, so that no corner is imaged by an
+    extrapolated edge patch (a 10 x 8 grid on a 4:3 fisheye left its top and bottom
+    rows to extrapolation: 24 px off the traced truth there).
 
     Returns
     -------
-    float
+    fov_x_deg : float
         Degrees.
+    ny : int
+        Rows of knots.
     """
     from camval.calibrate.opencv import corners_used
+    from camval.calibrate.splined import SplineConfig
     from camval.calibrate.torch_solver import calibrate_torch
 
     fit = calibrate_torch(detections, corners_mm, image_size, camera_model="eucm")
@@ -296,7 +307,12 @@ def splined_fov_x_deg(
     if len(rays) == 0:
         raise CalibrationError("the views' EUCM fit sees no corner: give --spline-fov-x-deg")
     half = float(np.degrees(np.max(np.arctan2(np.abs(rays[:, 0]), rays[:, 2]))))
-    return min(2.0 * half * 1.1, 350.0)
+    fov = float(round(min(2.0 * half * 1.1, 350.0)))
+    u_y = float(np.max(np.abs(2.0 * rays[:, 1] / (1.0 + rays[:, 2]))))
+    spacing = SplineConfig(order=order, nx=nx, ny=order + 1, fov_x_deg=fov).segments_per_u
+    margin = 2 if order == 3 else 1
+    ny = max(order + 1, math.ceil(2.0 * u_y * 1.1 * spacing) + 1 + margin)
+    return fov, ny
 
 
 def axis_focal_px(

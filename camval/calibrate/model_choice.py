@@ -457,7 +457,8 @@ def choose_photo_model(
         )
     least = min(tested, key=lambda f: f.structured_residual_px)
     reason = (
-        f"no family held (cross-validation passing and residuals without structure); "
+        f"no family held (cross-validation passing, residuals without structure and at "
+        f"the noise); "
         f"{least.name} leaves the least structure ({least.structured_residual_px:.3g} px): "
         "the photographs need a richer model, or the data does not hold (see the table)"
     )

@@ -360,13 +360,19 @@ def add_spline_arguments(p: argparse.ArgumentParser) -> None:
         "--spline-order", type=int, choices=[2, 3], default=3, help="B-spline order (default 3)"
     )
     p.add_argument("--spline-nx", type=int, default=16, help="knots across the image (default 16)")
-    p.add_argument("--spline-ny", type=int, default=12, help="knots down the image (default 12)")
+    p.add_argument(
+        "--spline-ny",
+        type=int,
+        default=None,
+        help="knots down the image (default: as many as reach the views' corners at the "
+        "knots' spacing, with 10 %% to spare)",
+    )
     p.add_argument(
         "--spline-fov-x-deg",
         type=float,
         default=None,
-        help="horizontal field the knots span, degrees (default: the field the views' "
-        "image spans under a first EUCM fit, with a margin)",
+        help="horizontal field the knots span, degrees (default: twice the widest "
+        "horizontal angle of a corner under a first EUCM fit, times 1.1)",
     )
 
 
@@ -392,13 +398,17 @@ def _camera_model(args: argparse.Namespace, guess_file: Any) -> str:
 def _splined_model(
     args: argparse.Namespace, detections: list[Any], target: Any, size: tuple[int, int]
 ) -> str:
-    """Name the splined model from ``--spline-*`` (the field from the views if not given)."""
-    from camval.calibrate.central_models import splined_fov_x_deg, splined_model_name
+    """Name the splined model from ``--spline-*`` (field and rows from the views if not given)."""
+    from camval.calibrate.central_models import splined_grid_for, splined_model_name
 
-    fov = args.spline_fov_x_deg
-    if fov is None:
-        fov = splined_fov_x_deg(detections, target.corners_mm, size)
-    return splined_model_name(args.spline_order, args.spline_nx, args.spline_ny, fov)
+    fov, ny = args.spline_fov_x_deg, args.spline_ny
+    if fov is None or ny is None:
+        seen_fov, seen_ny = splined_grid_for(
+            detections, target.corners_mm, size, args.spline_order, args.spline_nx
+        )
+        fov = seen_fov if fov is None else fov
+        ny = seen_ny if ny is None else ny
+    return splined_model_name(args.spline_order, args.spline_nx, ny, fov)
 
 
 def _solve_options(args: argparse.Namespace) -> dict[str, Any]:
