@@ -190,15 +190,15 @@ def test_a_splined_model_exported_projects_in_mrcal_as_in_camval(tmp_path):
 
 @functools.cache
 def _splined_fit():
-    """The EUCM camera's views calibrated with an 8 x 6 splined model (shared)."""
+    """The EUCM camera's views calibrated with a 7 x 6 splined model (shared)."""
     dets = _views("eucm", TRUTH["eucm"])
-    name = splined_model_name(3, 8, 6, 118.0)
+    name = splined_model_name(3, 7, 6, 118.0)
     return dets, name, calibrate_torch(dets, BOARD.corners_mm, SIZE, camera_model=name)
 
 
 def test_a_splined_calibration_follows_a_fisheye_to_its_noise():
     _, name, result = _splined_fit()
-    # 0.1 px per axis; 96 spline values and 4 intrinsics over 810 corners
+    # 0.1 px per axis; 84 spline values and 4 intrinsics over 810 corners
     assert 0.12 < result.rms_px < 0.14
     # the fit images every board, at its solved pose, where the noise-free truth does
     # (the principal point alone is not fixed: the spline can take it up)

@@ -126,6 +126,7 @@ def test_auto_on_the_real_lifecam_set(tmp_path, capsys):
     assert "give one of them" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # 32 s: eight families on a set none can follow, torch fits crawling
 @pytest.mark.parametrize("seed", [1])
 def test_every_family_is_in_the_table_even_where_none_holds(seed):
     # a shared field of 0.5 px no family can follow: none holds; the least structured is taken
