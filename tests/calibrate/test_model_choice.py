@@ -142,7 +142,10 @@ def test_the_f_test_finds_terms_cross_validation_cannot_tell():
     # what the halves' cross-validation can tell from 14 views at 0.2 px, but the
     # residuals the reduced model leaves (56.07 px² against pinhole5's 53.99 over
     # 1420 degrees of freedom) are not noise: the true family is chosen
-    choice = choose_photo_model(cs.right_model("pinhole5", 0), cs.BOARD.corners_mm, cs.SIZE)
+    # (the pinhole ladder alone: the F test's reference, thinprism12, is the same)
+    pinholes = ("pinhole_k1", "pinhole_k1k2", "pinhole5", "rational8", "thinprism12")
+    dets = cs.right_model("pinhole5", 0)
+    choice = choose_photo_model(dets, cs.BOARD.corners_mm, cs.SIZE, families=pinholes)
     rows = {f.name: f for f in choice.table}
     k1k2 = rows["pinhole_k1k2"]
     assert k1k2.cross_validation_verdict == "pass" and k1k2.structure_p_value > 0.5
