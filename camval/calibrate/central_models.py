@@ -38,13 +38,14 @@ from camval.calibrate.results import CalibrationError
 if TYPE_CHECKING:
     import torch
 
+    from camval.calibrate.splined import SplineConfig
+
 __all__ = [
     "CENTRAL_FAMILIES",
     "axis_focal_px",
     "central_names",
     "is_central_model",
     "n_central_terms",
-    "paraxial_focal_scale",
     "project_central",
     "project_central_torch",
     "splined_grid_for",
@@ -73,7 +74,7 @@ def is_central_model(camera_model: str) -> bool:
     return camera_model in ("ds", "eucm") or camera_model.startswith("splined_")
 
 
-def _spline(camera_model: str):
+def _spline(camera_model: str) -> SplineConfig:
     from camval.calibrate.splined import parse_lensmodel
 
     return parse_lensmodel("LENSMODEL_SPLINED_STEREOGRAPHIC_" + camera_model[len("splined_") :])
@@ -110,21 +111,6 @@ def start_terms(camera_model: str) -> np.ndarray:
     if family == "eucm":
         return np.array([0.5, 1.0])
     return np.zeros(n_central_terms(camera_model))
-
-
-def paraxial_focal_scale(camera_model: str, dist: np.ndarray) -> float:
-    """Factor from ``fx`` to the model's focal length on the axis (px per unit tan θ).
-
-    ``ds``: ``1 / (1 + xi)`` (near the axis ``d1 ≈ z``, ``d2 ≈ (1 + xi) z``);
-    ``eucm``: 1. The splined model's is its spline's slope at the centre and is
-    not a single factor; this raises for it.
-    """
-    family = _family(camera_model)
-    if family == "ds":
-        return 1.0 / (1.0 + float(dist[0]))
-    if family == "eucm":
-        return 1.0
-    raise CalibrationError("the splined model's focal length on the axis is not one factor of fx")
 
 
 def project_central(
