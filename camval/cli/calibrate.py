@@ -161,6 +161,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         extra["camera_model_choice"] = choice.as_dict()
         chosen = choice.chosen_fit
         how["camera_model"], how["held_zero"] = chosen.family, chosen.held_zero
+        if chosen.result is not None:
+            how["solver"] = chosen.result.solver  # the torch solver's, for ds and eucm
         for fmt in formats:
             _check_exportable(fmt, chosen.family)
         result = chosen.result
