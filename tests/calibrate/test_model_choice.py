@@ -226,3 +226,27 @@ def test_residual_maps_share_one_plain_exaggeration():
     assert residual_map_scale(maps, 1280, 8) == 1000.0
     assert residual_map_scale([{"mean_px": [[None, None]]}], 1280, 8) == 1.0
     assert residual_map_scale([{"mean_px": [[100.0, 0.0]]}], 1280, 8) == 1.0
+
+
+def test_a_family_holds_only_where_all_three_tests_do():
+    from camval.calibrate.model_choice import FamilyFit
+
+    def fit(verdict, structure_p, excess_p):
+        return FamilyFit(
+            "pinhole5",
+            9,
+            0.2,
+            0.7,
+            0.7,
+            verdict,
+            0.0,
+            structure_p,
+            "",
+            excess_residual_p_value=excess_p,
+        )
+
+    assert fit("pass", 0.5, 0.5).holds
+    for verdict in ("fail", "inconclusive", "error"):
+        assert not fit(verdict, 0.5, 0.5).holds, verdict
+    assert not fit("pass", 0.005, 0.5).holds and not fit("pass", None, 0.5).holds
+    assert not fit("pass", 0.5, 0.005).holds and not fit("pass", 0.5, None).holds
