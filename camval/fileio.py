@@ -9,21 +9,33 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_write_bytes", "file_path_problem", "json_safe", "write_json"]
+__all__ = ["atomic_write_bytes", "file_path_problem", "json_safe", "temporary_name", "write_json"]
+
+
+def temporary_name(path: Path, suffix: str = ".tmp") -> Path:
+    """Return a new hidden name beside ``path`` for a temporary file (not created).
+
+    The process id and a random token keep it apart from any other writer's; the
+    writer creates it, so it gets the user's umask as a plain ``open`` gives a file
+    (``mkstemp``'s 0600 left reports and camera files unreadable to the user's group).
+    """
+    parent = path.parent if str(path.parent) else Path(".")
+    return parent / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}{suffix}"
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder.
 
     An interrupted write leaves the old file (or none), never a half-written one.
+    The file gets the user's umask (:func:`temporary_name`).
     """
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    tmp = temporary_name(path)
     try:
-        with os.fdopen(fd, "wb") as f:
+        with open(tmp, "xb") as f:
             f.write(data)
         os.replace(tmp, path)
     except BaseException:

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from camval.calibrate.opencv import CalibrationResult
-from camval.fileio import write_json
+from camval.fileio import temporary_name, write_json
 
 __all__ = ["write_calibration"]
 
@@ -31,8 +30,7 @@ def write_calibration(
 
     out_dir.mkdir(parents=True, exist_ok=True)
     yaml_path, json_path = out_dir / "calibration.yaml", out_dir / "calibration.json"
-    fd, tmp = tempfile.mkstemp(prefix=".calibration.", suffix=".yaml", dir=out_dir)
-    os.close(fd)
+    tmp = str(temporary_name(yaml_path, ".yaml"))  # OpenCV creates it, with the umask
     try:
         fs = cv2.FileStorage(tmp, cv2.FILE_STORAGE_WRITE)
         fs.write("image_width", int(result.image_size[0]))

@@ -47,9 +47,9 @@ the target, so a failed export leaves no partial file.
 from __future__ import annotations
 
 import ast
+import contextlib
 import math
 import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -61,7 +61,7 @@ from camval.calibrate.central_models import is_central_model
 from camval.calibrate.opencv import CameraIntrinsics
 from camval.calibrate.results import n_dist
 from camval.errors import CamvalError
-from camval.fileio import file_path_problem
+from camval.fileio import file_path_problem, temporary_name
 from camval.models.camchain_text import parse_camchain
 from camval.models.camera_fit import FittedCameraModel
 
@@ -217,21 +217,19 @@ def _atomic_write(path: Path, writer: Callable[[Path], None], suffix: str) -> No
     problem = file_path_problem(path)
     if problem is not None:
         raise CameraExportError(problem)
-    parent = path.parent if str(path.parent) else Path(".")
+    tmp_path = temporary_name(path, suffix)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=parent)
+        open(tmp_path, "x").close()  # made here, with the umask, so that its failure is said
     except OSError as exc:
         raise CameraExportError(f"{path}: cannot write there ({exc.strerror})") from None
-    os.close(fd)
-    tmp_path = Path(tmp)
     try:
         writer(tmp_path)
         os.replace(tmp_path, path)
     except OSError as exc:
         raise CameraExportError(f"{path}: cannot write ({exc.strerror or exc})") from None
     finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
+        with contextlib.suppress(OSError):  # a name too long to make is not there
+            tmp_path.unlink(missing_ok=True)
 
 
 def _write_text(text: str) -> Callable[[Path], None]:

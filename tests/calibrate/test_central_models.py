@@ -231,6 +231,16 @@ def test_cli_calibrates_ds_from_corners_and_refuses_opencv_for_it(tmp_path, caps
     assert read_camera(out / "camchain.yaml").camera.camera_model == "ds"
     # camval's own YAML reads back as the same model
     assert read_camera(out / "calibration.yaml").camera.camera_model == "ds"
+    # every file written whole through a temporary one, with the user's umask (the
+    # temporary files' 0600 once left them unreadable to the user's group)
+    import os
+
+    mask = os.umask(0)
+    os.umask(mask)
+    names = {"calibration.yaml", "calibration.json", "detections.json", "report.html"}
+    assert names | {"camchain.yaml"} == {p.name for p in out.iterdir()}
+    for p in out.iterdir():
+        assert p.stat().st_mode & 0o777 == 0o666 & ~mask, p.name
 
 
 @pytest.mark.parametrize(
