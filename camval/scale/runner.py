@@ -29,7 +29,6 @@ import contextlib
 import json
 import os
 import shutil
-import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from camval.errors import CamvalError
+from camval.fileio import temporary_name
 from camval.scale.progress import Progress
 from camval.scale.tasks import INTERNAL_ERROR, Task, failed_entry, run_exit_code, run_task
 from camval.verdicts import verdict_of
@@ -140,9 +140,9 @@ class _Entry:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = temporary_name(path)  # made by open, with the umask
     try:
-        with os.fdopen(fd, "w") as f:
+        with open(tmp, "x") as f:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from camval.fileio import temporary_name
 from camval.optics.paraxial import ParaxialData, paraxial_analysis
 from camval.optics.prescription import Prescription, surface_sag_mm
 from camval.trace.analysis import full_field_rad
@@ -133,8 +133,7 @@ def _save_png(fig: Figure, path: Path) -> Path:
     """Write the figure to ``path`` as a PNG through a temporary file, then close it."""
     import matplotlib.pyplot as plt
 
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
+    tmp = str(temporary_name(path, ".png"))  # savefig creates it, with the umask
     try:
         fig.savefig(tmp, dpi=120)
         os.replace(tmp, path)
