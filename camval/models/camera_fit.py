@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from camval.calibrate.central_models import start_terms
+from camval.calibrate.central_models import splined_model_name, start_terms
 from camval.errors import CamvalError
 from camval.models.camera_mapping import PINHOLE_FAMILIES, mapping_problems, project_rays
 from camval.optics.prescription import Prescription
@@ -418,7 +418,8 @@ def _fit_family(
         return _unusable(name, why, time.perf_counter() - t0)
     if name == "splined":
         K, dist, xi = _fit_splined(s, f0_px, pp)
-        family = _splined_name(dist, s)
+        c = dist.config
+        family = splined_model_name(c.order, c.nx, c.ny, c.fov_x_deg)
         dist = dist.values
     else:
         x0 = _initial(name, f0_px, solutions)
@@ -449,12 +450,6 @@ def _fit_family(
 class _SplineFit:
     config: Any  # camval.calibrate.splined.SplineConfig
     values: np.ndarray  # (2 nx ny,)
-
-
-def _splined_name(fit: _SplineFit, _s: _Samples) -> str:
-    """Camval's name of the fitted splined model (its options)."""
-    c = fit.config
-    return "splined_" + c.lensmodel()[len("LENSMODEL_SPLINED_STEREOGRAPHIC_") :]
 
 
 def _fit_splined(
